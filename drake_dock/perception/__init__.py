@@ -1,0 +1,1 @@
+"""Perception: point-cloud preprocessing, GO-ICP global registration, GICP tracking, blob features."""

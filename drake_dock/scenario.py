@@ -1,0 +1,270 @@
+"""The Scenario: every parameter of one docking episode, loaded from YAML with yaml_load_typed.
+
+A scenario file holds either the fields of :class:`Scenario` at top level, or named scenarios as
+top-level keys (choose one with ``scenario_name``). Unknown or mistyped keys are errors that name
+the key and the file (:class:`ScenarioError`).
+"""
+
+
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from drake_dock.config.control import ControlConfig, WeightingConfig
+from drake_dock.config.features import BlobDetectorConfig
+from drake_dock.config.hardware import LcmConfig
+from drake_dock.config.perception import PerceptionConfig
+from drake_dock.free_flyer import VehicleParams
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the file and the problem."""
+
+
+@dataclass
+class PlanarPose:
+    """A pose on the floor: position [m] in the map frame and heading of the body's +x [deg]."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw_deg: float = 0.0
+
+    @property
+    def yaw_rad(self) -> float:
+        return math.radians(self.yaw_deg)
+
+
+@dataclass
+class RandomizeConfig:
+    """Ranges [lo, hi] from which the robot's start is drawn uniformly (map frame); empty = off."""
+
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
+    yaw_deg: list[float] = field(default_factory=list)
+
+
+@dataclass
+class NoiseConfig:
+    """RGB-D sensor noise; all zero gives the ideal render."""
+
+    # Standard deviation of depth noise at 1 m range [m]; grows as z^2.
+    depth_sigma_at_1m: float = 0.002
+    # Standard deviation of additive colour-pixel noise [intensity levels of 255].
+    pixel_sigma: float = 2.0
+    # Fraction of depth pixels dropped (set to no-return) per frame [0, 1].
+    dropout: float = 0.01
+
+
+@dataclass
+class CameraParams:
+    """The RGB-D camera (colour and depth share intrinsics and pose, eq. (3.1))."""
+
+    width: int = 640
+    height: int = 480
+    # Focal lengths and principal point [px], eq. (2.4).
+    fx: float = 500.0
+    fy: float = 500.0
+    cx: float = 320.0
+    cy: float = 240.0
+    # Frame rate [Hz].
+    rate_hz: float = 30.0
+    # Depth range of the sensor [m]; outside it the depth image holds no return.
+    depth_min_m: float = 0.1
+    depth_max_m: float = 6.0
+
+    def intrinsics(self) -> np.ndarray:
+        """K of eq. (2.4)."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def scaled(self, factor: float) -> "CameraParams":
+        """The same camera at another resolution (intrinsics scale with it)."""
+        return dataclasses.replace(
+            self,
+            width=int(round(self.width * factor)),
+            height=int(round(self.height * factor)),
+            fx=self.fx * factor,
+            fy=self.fy * factor,
+            cx=self.cx * factor,
+            cy=self.cy * factor,
+        )
+
+
+@dataclass
+class SimulationConfig:
+    """Simulator settings."""
+
+    # Discrete time step of the MultibodyPlant [s] (0 = continuous).
+    plant_time_step_s: float = 0.002
+    # Target real-time rate for interactive runs (0 = as fast as possible).
+    target_realtime_rate: float = 0.0
+    # Model a magnetic capture force near contact (the real station has one).
+    magnet_capture: bool = False
+
+
+@dataclass
+class Scenario:
+    """One docking episode. Keys marked (contract) are set by outside checks (DESIGN.md)."""
+
+    # Random seed of sensor noise and start-pose draws (contract).
+    seed: int = 0
+    # Robot start: position [m], heading of its +x [deg]; it docks backwards (contract).
+    robot_initial_pose: PlanarPose = field(
+        default_factory=lambda: PlanarPose(x=1.9, y=0.25, yaw_deg=5.0)
+    )
+    # Station pose; its docking face points along yaw (contract).
+    station_pose: PlanarPose = field(default_factory=PlanarPose)
+    # Start-pose randomisation (contract); empty lists keep robot_initial_pose.
+    randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
+    # Hybrid weight scheduling (contract).
+    weighting: WeightingConfig = field(default_factory=WeightingConfig)
+    # Sensor noise (contract).
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    # Episode time limit [s] (contract).
+    max_duration_s: float = 90.0
+    # Vehicle parameters (mass, inertia, thrusters).
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    camera: CameraParams = field(default_factory=CameraParams)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    blobs: BlobDetectorConfig = field(default_factory=BlobDetectorConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    # Which I/O the diagram uses: sim, lcm or mavlink.
+    io: str = "sim"
+    lcm: LcmConfig = field(default_factory=LcmConfig)
+
+
+def load_scenario(
+    filename: str | Path | None = None,
+    *,
+    scenario_name: str | None = None,
+    data: str | None = None,
+) -> Scenario:
+    """Load a Scenario from ``filename`` (then overrides from the YAML string ``data``).
+
+    Raises :class:`ScenarioError` with a one-line message naming the file and the bad key.
+    """
+    from pydrake.common.yaml import yaml_load_typed
+
+    scenario = Scenario()
+    if filename is not None:
+        path = Path(filename)
+        if not path.is_file():
+            raise ScenarioError(f"scenario file not found: {path}")
+        raw = _read_yaml(path)
+        if scenario_name is not None:
+            if not isinstance(raw, dict) or scenario_name not in raw:
+                raise ScenarioError(f"{path}: no scenario named {scenario_name!r}")
+            raw = raw[scenario_name]
+        _check_against_schema(raw, Scenario, where=str(path), prefix="")
+        try:
+            scenario = yaml_load_typed(
+                filename=str(path), child_name=scenario_name, defaults=scenario
+            )
+        except (RuntimeError, ValueError, TypeError, AssertionError) as error:
+            raise ScenarioError(f"{path}: {_first_line(error)}") from None
+    if data:
+        import yaml
+
+        try:
+            raw = yaml.safe_load(data)
+        except yaml.YAMLError as error:
+            raise ScenarioError(f"override {data!r}: not valid YAML ({error})") from None
+        _check_against_schema(raw, Scenario, where="override", prefix="")
+        try:
+            scenario = yaml_load_typed(data=data, defaults=scenario)
+        except (RuntimeError, ValueError, TypeError, AssertionError) as error:
+            raise ScenarioError(f"override {data!r}: {_first_line(error)}") from None
+    validate_scenario(scenario, source=str(filename) if filename else "<defaults>")
+    return scenario
+
+
+def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
+    """Check value ranges the type system cannot; raise ScenarioError naming key and source."""
+
+    def fail(key: str, why: str) -> None:
+        raise ScenarioError(f"{source}: {key}: {why}")
+
+    if scenario.weighting.mode not in ("discrete", "ratio", "softmax"):
+        fail("weighting.mode", f"{scenario.weighting.mode!r} is not discrete, ratio or softmax")
+    for key in ("x", "y", "yaw_deg"):
+        bounds = getattr(scenario.randomize, key)
+        if bounds and (len(bounds) != 2 or bounds[0] > bounds[1]):
+            fail(f"randomize.{key}", f"expected [lo, hi] with lo <= hi, got {bounds}")
+    noise = scenario.noise
+    if noise.depth_sigma_at_1m < 0 or noise.pixel_sigma < 0:
+        fail("noise", "standard deviations must be >= 0")
+    if not 0.0 <= noise.dropout < 1.0:
+        fail("noise.dropout", f"must be in [0, 1), got {noise.dropout}")
+    if scenario.max_duration_s <= 0:
+        fail("max_duration_s", f"must be > 0, got {scenario.max_duration_s}")
+    if scenario.camera.width < 16 or scenario.camera.height < 16:
+        fail("camera", "width and height must be at least 16 px")
+    if scenario.vehicle.mass_kg <= 0 or min(scenario.vehicle.inertia_kg_m2) <= 0:
+        fail("vehicle", "mass and inertia must be positive")
+    if len(scenario.vehicle.inertia_kg_m2) != 3:
+        fail("vehicle.inertia_kg_m2", "expected 3 principal moments")
+    if scenario.io not in ("sim", "lcm", "mavlink"):
+        fail("io", f"{scenario.io!r} is not sim, lcm or mavlink")
+
+
+def _read_yaml(path: Path):
+    import yaml
+
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ScenarioError(f"{path}: not valid YAML ({_first_line(error)})") from None
+
+
+def _check_against_schema(raw, cls, *, where: str, prefix: str) -> None:
+    """Name the first unknown key or mistyped value of ``raw`` against dataclass ``cls``."""
+    import typing
+
+    if raw is None:
+        return
+    if not isinstance(raw, dict):
+        raise ScenarioError(
+            f"{where}: {prefix.rstrip('.') or 'top level'}: expected a mapping, got {raw!r}"
+        )
+    hints = typing.get_type_hints(cls)
+    for key, value in raw.items():
+        path = f"{prefix}{key}"
+        if key not in hints:
+            known = ", ".join(sorted(hints))
+            raise ScenarioError(f"{where}: unknown key {path!r} (known here: {known})")
+        kind = hints[key]
+        if dataclasses.is_dataclass(kind):
+            _check_against_schema(value, kind, where=where, prefix=f"{path}.")
+        elif kind in (int, float):
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if kind is int and isinstance(value, float) and not value.is_integer():
+                ok = False
+            if not ok:
+                raise ScenarioError(f"{where}: {path}: expected a number, got {value!r}")
+        elif kind is bool and not isinstance(value, bool):
+            raise ScenarioError(f"{where}: {path}: expected true or false, got {value!r}")
+        elif kind is str and not isinstance(value, str):
+            raise ScenarioError(f"{where}: {path}: expected a string, got {value!r}")
+        elif typing.get_origin(kind) is list:
+            if not isinstance(value, list):
+                raise ScenarioError(f"{where}: {path}: expected a list, got {value!r}")
+
+
+def _first_line(error: Exception) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def draw_initial_pose(scenario: Scenario, rng: np.random.Generator) -> PlanarPose:
+    """The robot's start: robot_initial_pose, or a uniform draw from ``randomize`` ranges."""
+    r = scenario.randomize
+    base = scenario.robot_initial_pose
+    return PlanarPose(
+        x=float(rng.uniform(*r.x)) if r.x else base.x,
+        y=float(rng.uniform(*r.y)) if r.y else base.y,
+        yaw_deg=float(rng.uniform(*r.yaw_deg)) if r.yaw_deg else base.yaw_deg,
+    )
