@@ -1,0 +1,24 @@
+"""The ports that the robot side of the diagram (simulated plant + renderer, or hardware I/O)
+offers to the autonomy side (perception, supervisor, controller). Both variants return one of these,
+so the controller never knows which one it talks to.
+"""
+
+from dataclasses import dataclass
+
+from pydrake.systems.framework import InputPort, OutputPort
+
+
+@dataclass
+class RobotIoPorts:
+    """Port handles inside one DiagramBuilder."""
+
+    # Planar state x6 = [x, y, yaw, vx, vy, omega] in the map frame (plant state or odometry).
+    robot_state: OutputPort
+    # Colour image (ImageRgba8U) of the RGB-D camera, optical frame O.
+    color_image: OutputPort
+    # Depth image (ImageDepth32F, metres; +inf or 0 = no return), registered to the colour image.
+    depth_image: OutputPort
+    # Thrust command u in [-1, 1]^4 (vector input).
+    thrust_command: InputPort
+    # Age [s] of the newest odometry and camera data (2-vector); zeros in simulation.
+    data_age: OutputPort | None = None
