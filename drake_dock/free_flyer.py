@@ -12,8 +12,6 @@ map->body rotation, its transpose is R_WB = Rz(psi), which is what is implemente
 MultibodyPlant does with a body-frame force).
 """
 
-
-
 from dataclasses import dataclass, field
 
 import numpy as np

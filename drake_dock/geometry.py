@@ -41,7 +41,7 @@ def X_WB_from_planar(x: float, y: float, yaw: float) -> RigidTransform:
 
 
 def X_WS_from_planar(x: float, y: float, yaw: float) -> RigidTransform:
-    """Pose of the station in the map from planar coordinates (its docking face points along yaw)."""
+    """Pose of the station in the map from planar coordinates; its docking face points along yaw."""
     return RigidTransform(RotationMatrix.MakeZRotation(yaw), [x, y, 0.0])
 
 

@@ -5,8 +5,6 @@ top-level keys (choose one with ``scenario_name``). Unknown or mistyped keys are
 the key and the file (:class:`ScenarioError`).
 """
 
-
-
 import dataclasses
 import math
 from dataclasses import dataclass, field

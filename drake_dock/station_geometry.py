@@ -42,15 +42,30 @@ def _frame_boxes() -> list[Box]:
     boxes = []
     for sx in (1, -1):
         for sy in (1, -1):
-            boxes.append(Box(f"post_{'f' if sx > 0 else 'b'}{'l' if sy > 0 else 'r'}",
-                             (sx * hx, sy * hy, H / 2), (e, e, H)))
+            boxes.append(
+                Box(
+                    f"post_{'f' if sx > 0 else 'b'}{'l' if sy > 0 else 'r'}",
+                    (sx * hx, sy * hy, H / 2),
+                    (e, e, H),
+                )
+            )
     for z, tag in ((e / 2, "bottom"), (H - e / 2, "top")):
         for sx in (1, -1):
-            boxes.append(Box(f"{tag}_y_{'f' if sx > 0 else 'b'}", (sx * hx, 0.0, z),
-                             (e, FRAME_WIDTH_M - 2 * e, e)))
+            boxes.append(
+                Box(
+                    f"{tag}_y_{'f' if sx > 0 else 'b'}",
+                    (sx * hx, 0.0, z),
+                    (e, FRAME_WIDTH_M - 2 * e, e),
+                )
+            )
         for sy in (1, -1):
-            boxes.append(Box(f"{tag}_x_{'l' if sy > 0 else 'r'}", (0.0, sy * hy, z),
-                             (FRAME_DEPTH_M - 2 * e, e, e)))
+            boxes.append(
+                Box(
+                    f"{tag}_x_{'l' if sy > 0 else 'r'}",
+                    (0.0, sy * hy, z),
+                    (FRAME_DEPTH_M - 2 * e, e, e),
+                )
+            )
     # Asymmetric cross-bars (as on the real station): front at 0.30 m, back at 0.18 m, and a side
     # bar on the left (+y) only at 0.40 m.
     boxes.append(Box("cross_front", (hx, 0.0, 0.30), (e, FRAME_WIDTH_M - 2 * e, e)))
@@ -60,8 +75,9 @@ def _frame_boxes() -> list[Box]:
 
 
 # Fiducial panel on the docking face, carrying the four blobs.
-PANEL = Box("fiducial_panel", (FACE_X_M + 0.003, 0.0, 0.51), (0.006, FRAME_WIDTH_M, 0.22),
-            PANEL_RGBA)
+PANEL = Box(
+    "fiducial_panel", (FACE_X_M + 0.003, 0.0, 0.51), (0.006, FRAME_WIDTH_M, 0.22), PANEL_RGBA
+)
 PANEL_FRONT_X_M = FACE_X_M + 0.006
 
 # Four dark circular fiducials with a light centre (NASA CNF style), laid out asymmetrically
@@ -83,8 +99,9 @@ def fiducial_centres_S() -> np.ndarray:
 
 # Conical guide (female funnel) on the face, and the robot's male probe cone.
 GUIDE_HEIGHT_M = 0.20  # height of the docking axis above the floor
-GUIDE_STANDOFF = Box("guide_standoff", (FACE_X_M + 0.02, 0.0, GUIDE_HEIGHT_M), (0.04, 0.09, 0.09),
-                     ALUMINIUM_RGBA)
+GUIDE_STANDOFF = Box(
+    "guide_standoff", (FACE_X_M + 0.02, 0.0, GUIDE_HEIGHT_M), (0.04, 0.09, 0.09), ALUMINIUM_RGBA
+)
 GUIDE_BASE_X_M = FACE_X_M + 0.04  # funnel throat
 GUIDE_MOUTH_X_M = 0.20  # funnel mouth
 GUIDE_THROAT_RADIUS_M = 0.02

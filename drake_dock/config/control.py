@@ -1,4 +1,11 @@
-"""Configuration of the MPVS controller, weight scheduler and supervisor (thesis 5.3, Table 5.1)."""
+"""Configuration of the MPVS controller, weight scheduler and supervisor (thesis 5.3, Table 5.1).
+
+Table 5.1 gives 10-entry diagonals for the thesis's 3-D state ordered p(3), v(3), attitude(1),
+omega(3). The planar controller keeps the entries that act on its state
+x6 = [x, y, yaw, vx, vy, omega]: diag(Q)[0, 1] (p_x, p_y), [6] (attitude, applied to the yaw
+error in rad), [3, 4] (v_x, v_y) and [9] (omega_z); see
+:func:`drake_dock.control.ocp_weights.planar_diagonal`.
+"""
 
 from dataclasses import dataclass, field
 
@@ -9,6 +16,61 @@ class WeightingConfig:
 
     # discrete (threshold switching, 2.1.3.1), ratio (5.16) or softmax (5.15).
     mode: str = "softmax"
+    # Softmax temperature k > 0 of (5.15) [1 / (unit of V-dot)].
+    softmax_temperature: float = 40.0
+    # epsilon of (5.15)/(5.16), 0 < epsilon << 1, avoids division by zero [unit of V-dot].
+    epsilon: float = 1e-6
+    # P of (5.12) on the position error: V_p = 0.5 * scale * |e_p|^2 [1/m^2]. Together with the
+    # next two fields this is the explicit metre <-> pixel unit scaling of the two candidates.
+    position_scale_per_m2: float = 1.0
+    # P on the yaw error (same V_p) [1/rad^2].
+    yaw_scale_per_rad2: float = 0.1
+    # S of (5.14): V_s = 0.5 * scale * |e_s|^2 [1/px^2]; 1/(4 fx^2)-ish makes 1 m ~ 2 fx px.
+    feature_scale_per_px2: float = 1e-5
+    # Discrete mode thresholds (2.1.3.1, Gans & Hutchinson): from PBVS switch to IBVS when
+    # V_s > gamma_I; from IBVS switch back to PBVS when V_p > gamma_P [unit of V].
+    gamma_image: float = 1e-3
+    gamma_pose: float = 0.08
+    # Mode the discrete scheduler starts DOCK in: pbvs or ibvs.
+    discrete_initial: str = "pbvs"
+    # Outside DOCK the weights are pure PBVS (w_p = 1) and the Lyapunov outputs are still computed.
+
+
+@dataclass
+class SupervisorConfig:
+    """Docking supervisor: phases ACQUIRE -> ALIGN -> DOCK -> DOCKED, ABORT (thesis 5.3, 6.1.2)."""
+
+    # Period of the supervisor update [s].
+    period_s: float = 1.0 / 15.0
+    # Aligned pose: robot centre this far in front of the docked pose along the station's +x [m].
+    align_standoff_m: float = 0.9
+    # ALIGN -> DOCK when within these tolerances of the aligned pose [m], [deg], [m/s].
+    align_position_tolerance_m: float = 0.05
+    align_yaw_tolerance_deg: float = 3.0
+    align_speed_tolerance_m_s: float = 0.03
+    # Fraction of the way from the aligned pose to the docked pose of the intermediate hybrid
+    # reference (6.1.2: "the intermediate distance"); 0.5 = half way.
+    intermediate_fraction: float = 0.5
+    # Switch from the intermediate to the docked reference within this distance of it [m].
+    intermediate_tolerance_m: float = 0.08
+    # DOCKED criteria (cones mated, DESIGN.md): lateral [m], yaw [deg], axial gap [m], speed [m/s];
+    # they must hold for docked_dwell_s [s].
+    docked_lateral_m: float = 0.01
+    docked_yaw_deg: float = 2.0
+    docked_gap_m: float = 0.005
+    docked_speed_m_s: float = 0.05
+    docked_dwell_s: float = 0.3
+    # Abort: features (fewer than features_min_valid valid) lost longer than this in DOCK [s].
+    features_lost_timeout_s: float = 1.0
+    features_min_valid: int = 4
+    # Abort: pose estimate invalid longer than this in ALIGN/DOCK [s].
+    pose_lost_timeout_s: float = 1.0
+    # Abort after this many consecutive solver failures.
+    max_solver_failures: int = 5
+    # Abort when the FOV slack (5.6) of the current state exceeds this [m].
+    max_fov_slack: float = 0.3
+    # Abort when any input's data age exceeds this [s].
+    max_data_age_s: float = 0.5
 
 
 @dataclass
@@ -22,4 +84,48 @@ class ControlConfig:
     horizon_step_s: float = 0.2
     # Solver of the real-time QP or the full NLP: osqp, clarabel, snopt, ipopt.
     solver: str = "osqp"
+    # rti: one SQP step per tick on the QP built once (real-time path); nlp: full NLP to
+    # convergence (reference; use solver snopt or ipopt).
+    formulation: str = "rti"
+    # Which controller drives the robot: mpvs (this OCP), ibvs (2.12)/(2.13) or pbvs (2.16).
+    controller: str = "mpvs"
+    # Solves slower than this count as over-time: the shifted previous plan is used [s].
+    max_solve_time_s: float = 0.2
+    # Table 5.1 weights, 10-entry diagonals p(3), v(3), attitude(1), omega(3). Changes from
+    # Table 5.1 are explained in the engineer's report; the thesis's values are in comments.
+    # R of the command cost, 4 entries (Table 5.1: 40).
+    r_diag: list[float] = field(default_factory=lambda: [40.0, 40.0, 40.0, 40.0])
+    # PBVS stage weight Q_p (Table 5.1: 10, 10, 10, 1e2 x3, 1e4, 2e2 x3).
+    q_pbvs: list[float] = field(
+        default_factory=lambda: [30.0, 30.0, 30.0, 300.0, 300.0, 300.0, 3e2, 2e2, 2e2, 2e2]
+    )
+    # IBVS stage weight Q_s (Table 5.1: 0 x3, 3e3 x3, 0, 16e3 x3).
+    q_ibvs: list[float] = field(
+        default_factory=lambda: [0.0, 0.0, 0.0, 3e3, 3e3, 3e3, 0.0, 16e3, 16e3, 16e3]
+    )
+    # Terminal factors: P = factor * Q (Table 5.1: 30 for both).
+    terminal_factor_pbvs: float = 30.0
+    terminal_factor_ibvs: float = 30.0
+    # IBVS feature weight S_s [1/px^2] (Table 5.1: 60e-4) and terminal W_s = factor * S_s (60).
+    s_ibvs_per_px2: float = 60e-4
+    terminal_factor_features: float = 60.0
+    # Velocity limits of the prediction: linear [m/s], yaw rate [rad/s].
+    max_speed_m_s: float = 0.15
+    max_yaw_rate_rad_s: float = 0.3
+    # FOV cone (5.5): half-angle theta_max [deg] about the camera axis, aimed at the station's
+    # fiducial centroid; slack cost sigma = 0.5 Z zeta^2 + z zeta (2.65), Z and z per step.
+    fov_half_angle_deg: float = 25.0
+    fov_slack_quadratic: float = 1e4
+    fov_slack_linear: float = 1e2
+    # Feature depths over the horizon: propagate (Z' of (2.7)) or hold the measured depths.
+    propagate_depths: bool = True
+    # OSQP tolerances (absolute, relative) and iteration limit of the RTI QP.
+    qp_tolerance: float = 1e-4
+    qp_max_iterations: int = 4000
+    # Gains of the IBVS/PBVS baselines: visual-servo gain lambda [1/s], velocity-tracking gain
+    # [1/s] of the saturated inner loop.
+    baseline_gain: float = 0.3
+    baseline_velocity_gain: float = 2.0
+    # Supervisor (nested here so Scenario needs no new top-level key).
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     extra: dict[str, float] = field(default_factory=dict)

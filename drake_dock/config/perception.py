@@ -1,13 +1,135 @@
-"""Configuration of point-cloud preprocessing, GO-ICP and GICP tracking (thesis 5.1-5.2)."""
+"""Configuration of point-cloud preprocessing, GO-ICP and GICP tracking (thesis 5.1-5.2).
 
-from dataclasses import dataclass
+One section per pipeline stage, gathered in :class:`PerceptionConfig` (the ``perception:`` key of a
+scenario). Lengths in metres, angles in degrees, times in seconds.
+"""
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class PreprocessConfig:
+    """Depth image -> station cloud in the map frame (thesis 5.1, Fig. 5.2)."""
+
+    # Keep every k-th pixel in u and v before back-projection (1 = all 640 x 480 pixels). The voxel
+    # grid below averages the rest away, so 2 loses nothing at 0.012 m voxels beyond ~0.5 m range.
+    pixel_stride: int = 2
+    # Depth returns outside [min, max] are dropped [m].
+    depth_min_m: float = 0.15
+    depth_max_m: float = 5.0
+    # Voxel leaf size of the down-sampling [m] (thesis 5.1: 0.012).
+    voxel_size_m: float = 0.012
+    # RANSAC plane removal: inlier distance [m], iterations, at most this many planes removed, and a
+    # plane must hold at least this many points to be removed.
+    plane_distance_m: float = 0.012
+    plane_ransac_iterations: int = 200
+    max_planes: int = 4
+    plane_min_points: int = 200
+    # Orientation constraint: a floor plane's normal is within this angle of +z; a wall's normal is
+    # within this angle of horizontal [deg]. Planes of other orientations are kept (not removed).
+    plane_angle_tolerance_deg: float = 10.0
+    # Points lower than this above the floor plane are removed with it (floor clutter, noise) [m].
+    floor_clearance_m: float = 0.015
+    # Region of interest in the map frame: points outside the box are cropped [m]. Empty = no crop.
+    roi_min_m: list[float] = field(default_factory=lambda: [-50.0, -50.0, -0.05])
+    roi_max_m: list[float] = field(default_factory=lambda: [50.0, 50.0, 1.5])
+    # Region of interest around the camera: points farther than this are cropped [m].
+    max_range_m: float = 4.0
+    # Statistical outlier removal: neighbours considered and the std-ratio threshold.
+    outlier_neighbours: int = 16
+    outlier_std_ratio: float = 2.0
+    # Keep only the largest Euclidean cluster (DBSCAN, eps [m]); 0 disables the step.
+    cluster_eps_m: float = 0.05
+    # Fewer points than this after filtering -> the cloud is flagged invalid.
+    min_points: int = 60
+
+
+@dataclass
+class GoIcpConfig:
+    """Global registration (thesis 2.3.1.4, Algorithm 1); lengths in the normalised frame unless
+    the name ends in _m."""
+
+    # At most this many data points go into the branch-and-bound (random subsample) [-].
+    max_data_points: int = 500
+    # Trim factor r of (2.40): the fraction of worst data points ignored [-].
+    trim_fraction: float = 0.1
+    # Stop when best error - lowest lower bound < mse_threshold * inliers (normalised units^2).
+    mse_threshold: float = 0.001
+    # Translation domain: a cube of this half-width around the origin of the normalised frame.
+    translation_half_width: float = 1.0
+    # Distance-transform grid: nodes per axis, covering +-extent * model radius around the model
+    # centroid. Cached on disk under ~/.cache/drake_dock/ keyed by model and grid.
+    dt_grid_size: int = 128
+    dt_extent_factor: float = 2.0
+    # Add the grid's worst-case lookup error (h*sqrt(3)) to the bounds' uncertainty radius, so that
+    # the lower bounds hold for exact closest-point distances, not just the grid's (slower).
+    rigorous_bounds: bool = False
+    # Local ICP run whenever a better upper bound appears: iterations and convergence tolerance.
+    icp_iterations: int = 30
+    icp_tolerance: float = 1e-6
+    # Planar prior (option on top of full SO(3)): yaw over [-180, 180] deg, roll and pitch bounded
+    # by this [deg], translation z fixed by the common floor to +- planar_z_margin_m.
+    planar_prior: bool = False
+    planar_tilt_deg: float = 3.0
+    planar_z_margin_m: float = 0.03
+    # Wall-clock limit of one registration [s] (returns the best so far, flagged unconverged).
+    time_limit_s: float = 10.0
+    # Seed of the data subsample.
+    seed: int = 0
+
+
+@dataclass
+class VerificationConfig:
+    """Pose transformation verification (thesis 5.2.1.1)."""
+
+    # The station's +x axis must face the camera: angle to the viewing direction >= 90 + margin.
+    x_margin_deg: float = 5.0
+    # The station must be upright relative to the camera: angle of its z to the camera's up.
+    max_tilt_deg: float = 25.0
+    # GO-ICP attempts per initialisation (each on a fresh data subsample) before giving up.
+    max_attempts: int = 3
+
+
+@dataclass
+class GicpConfig:
+    """GICP refinement / tracking (thesis 2.3.1.3, 5.2.2)."""
+
+    # small_gicp (default, faster and more accurate here) or open3d.
+    backend: str = "small_gicp"
+    # Correspondence distance [m] and iteration limit of one refinement.
+    max_correspondence_distance_m: float = 0.05
+    max_iterations: int = 30
+    # Neighbours for the per-point covariances (2.29).
+    covariance_neighbours: int = 10
+    # A point is an inlier if closer than this to the model after refinement [m]; fitness is the
+    # inlier fraction of the data points.
+    inlier_distance_m: float = 0.02
+    # Tracking is lost when fitness drops below this [-] ...
+    min_fitness: float = 0.5
+    # ... or when the estimate jumps farther than physically possible since the last good one:
+    # max station-relative speed [m/s] and yaw rate [deg/s] (with a floor of one step of each).
+    max_speed_m_s: float = 1.0
+    max_yaw_rate_deg_s: float = 90.0
+    # Consecutive bad updates before the tracker reports loss and asks for re-initialisation.
+    max_bad_updates: int = 3
+    # At most this many data points per refinement (random subsample; 0 = all).
+    max_data_points: int = 3000
 
 
 @dataclass
 class PerceptionConfig:
     """Point-cloud pipeline parameters. Every field: meaning and units."""
 
-    # Voxel leaf size of the down-sampling [m] (thesis 5.1: 0.012).
+    # Voxel leaf size of the down-sampling [m] (thesis 5.1: 0.012); mirrors preprocess.voxel_size_m
+    # when that is left at its default.
     voxel_size_m: float = 0.012
     # Period of the pose-tracking update (GICP) [s]; >= 10 Hz.
     tracking_period_s: float = 0.1
+    # Period at which the initializer checks whether a (re-)initialisation is needed [s].
+    initializer_period_s: float = 0.5
+    # Spacing of the station's model cloud sampled from its CAD boxes [m].
+    model_spacing_m: float = 0.01
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    goicp: GoIcpConfig = field(default_factory=GoIcpConfig)
+    verification: VerificationConfig = field(default_factory=VerificationConfig)
+    gicp: GicpConfig = field(default_factory=GicpConfig)

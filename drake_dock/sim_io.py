@@ -1,0 +1,175 @@
+"""The simulated robot side: MultibodyPlant free-flyer on a PlanarJoint, station and lab models,
+thruster allocation, RgbdSensor (VTK) and sensor noise. Offers :class:`RobotIoPorts`."""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import (
+    LightParameter,
+    MakeRenderEngineVtk,
+    RenderEngineVtkParams,
+    Rgba,
+    SceneGraph,
+)
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import PlanarJoint
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import CameraConfig, RgbdSensor
+
+from drake_dock.geometry import X_BO, X_WS_from_planar
+from drake_dock.io_ports import RobotIoPorts
+from drake_dock.paths import MODELS_DIR
+from drake_dock.scenario import CameraParams, Scenario
+from drake_dock.systems.sensor_noise import SensorNoise
+from drake_dock.systems.thruster_allocation import ThrusterAllocation
+
+RENDERER_NAME = "vtk"
+
+
+@dataclass
+class SimulatedRobot:
+    """Handles of the simulated robot side inside a DiagramBuilder."""
+
+    ports: RobotIoPorts
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    sensor: RgbdSensor
+    noise: SensorNoise
+    allocation: ThrusterAllocation
+    planar_joint: PlanarJoint
+
+
+def camera_config(camera: CameraParams, name: str = "camera") -> CameraConfig:
+    """Drake CameraConfig of the scenario's camera (pose set separately: X_BO of eq. (3.1))."""
+    config = CameraConfig()
+    config.name = name
+    config.width = camera.width
+    config.height = camera.height
+    config.focal = CameraConfig.FocalLength(x=camera.fx, y=camera.fy)
+    config.center_x = camera.cx
+    config.center_y = camera.cy
+    config.fps = camera.rate_hz
+    config.clipping_near = 0.02
+    config.clipping_far = 20.0
+    config.z_near = camera.depth_min_m
+    config.z_far = camera.depth_max_m
+    config.renderer_name = RENDERER_NAME
+    config.rgb = True
+    config.depth = True
+    config.background = Rgba(0.85, 0.87, 0.9, 1.0)
+    return config
+
+
+def add_lab_and_station(plant: MultibodyPlant, scenario: Scenario):
+    """Parse the lab (welded at the origin) and the station (welded at scenario.station_pose)."""
+    parser = Parser(plant)
+    lab = parser.AddModels(str(MODELS_DIR / "lab.sdf"))[0]  # static: welded at its SDF pose
+    station = parser.AddModels(str(MODELS_DIR / "station.sdf"))[0]
+    pose = scenario.station_pose
+    plant.WeldFrames(
+        plant.world_frame(),
+        plant.GetFrameByName("station_link", station),
+        X_WS_from_planar(pose.x, pose.y, pose.yaw_rad),
+    )
+    return lab, station
+
+
+def add_free_flyer(plant: MultibodyPlant):
+    """Parse the free-flyer and put it on a PlanarJoint (x, y, yaw in the map's x-y plane)."""
+    robot = Parser(plant).AddModels(str(MODELS_DIR / "free_flyer.sdf"))[0]
+    base = plant.GetBodyByName("base_link", robot)
+    joint = plant.AddJoint(PlanarJoint("planar", plant.world_frame(), base.body_frame()))
+    return robot, base, joint
+
+
+def lab_lights() -> list[LightParameter]:
+    """Ceiling light from above plus a dim headlight, so the floor is not black at grazing view."""
+    return [
+        LightParameter(
+            type="directional", frame="world", direction=[0.3, 0.2, -1.0], intensity=0.55
+        ),
+        LightParameter(
+            type="directional", frame="camera", direction=[0.0, 0.0, 1.0], intensity=0.85
+        ),
+    ]
+
+
+def ensure_renderer(scene_graph: SceneGraph) -> None:
+    if not scene_graph.HasRenderer(RENDERER_NAME):
+        params = RenderEngineVtkParams()
+        params.lights = lab_lights()
+        scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
+
+
+def add_rgbd_sensor(builder, plant, scene_graph, base_body, camera: CameraParams) -> RgbdSensor:
+    """Drake RgbdSensor on the robot at X_BO (optical frame of eq. (3.1)), VTK renderer."""
+    ensure_renderer(scene_graph)
+    color_camera, depth_camera = camera_config(camera).MakeCameras()
+    sensor = builder.AddSystem(
+        RgbdSensor(
+            parent_id=plant.GetBodyFrameIdOrThrow(base_body.index()),
+            X_PB=X_BO(),
+            color_camera=color_camera,
+            depth_camera=depth_camera,
+        )
+    )
+    sensor.set_name("rgbd_sensor")
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    return sensor
+
+
+def add_simulated_robot(builder: DiagramBuilder, scenario: Scenario) -> SimulatedRobot:
+    """Plant, scene graph, thruster allocation, camera and noise: the simulated robot side."""
+    plant_config = MultibodyPlantConfig(time_step=scenario.simulation.plant_time_step_s)
+    plant, scene_graph = AddMultibodyPlant(plant_config, builder)
+    plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))  # air bearings carry the weight
+    add_lab_and_station(plant, scenario)
+    robot, base, joint = add_free_flyer(plant)
+    plant.Finalize()
+    pose0 = scenario.robot_initial_pose
+    joint.set_default_translation([pose0.x, pose0.y])
+    joint.set_default_rotation(pose0.yaw_rad)
+
+    allocation = builder.AddSystem(ThrusterAllocation(base.index(), scenario.vehicle))
+    allocation.set_name("thruster_allocation")
+    builder.Connect(
+        allocation.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
+    )
+    builder.Connect(plant.get_state_output_port(robot), allocation.GetInputPort("robot_state"))
+
+    sensor = add_rgbd_sensor(builder, plant, scene_graph, base, scenario.camera)
+    cam = scenario.camera
+    noise = builder.AddSystem(
+        SensorNoise(cam.width, cam.height, cam.rate_hz, scenario.noise, scenario.seed)
+    )
+    noise.set_name("sensor_noise")
+    builder.Connect(sensor.color_image_output_port(), noise.GetInputPort("color_image"))
+    builder.Connect(sensor.depth_image_32F_output_port(), noise.GetInputPort("depth_image"))
+
+    ports = RobotIoPorts(
+        robot_state=plant.get_state_output_port(robot),
+        color_image=noise.GetOutputPort("color_image"),
+        depth_image=noise.GetOutputPort("depth_image"),
+        thrust_command=allocation.GetInputPort("thrust_command"),
+        data_age=None,
+    )
+    return SimulatedRobot(ports, plant, scene_graph, sensor, noise, allocation, joint)
+
+
+def set_robot_pose(
+    robot: SimulatedRobot, plant_context, x: float, y: float, yaw: float, velocity=(0.0, 0.0, 0.0)
+) -> None:
+    """Put the free-flyer at (x, y, yaw) with planar velocity (vx, vy, omega) in a plant context."""
+    robot.planar_joint.set_translation(plant_context, [x, y])
+    robot.planar_joint.set_rotation(plant_context, yaw)
+    robot.planar_joint.set_translational_velocity(plant_context, list(velocity[:2]))
+    robot.planar_joint.set_angular_velocity(plant_context, velocity[2])
+
+
+def X_WO_of(x: float, y: float, yaw: float) -> RigidTransform:
+    """Pose of the optical frame in the map for a robot at (x, y, yaw)."""
+    from drake_dock.geometry import X_WB_from_planar
+
+    return X_WB_from_planar(x, y, yaw) @ X_BO()
