@@ -14,7 +14,7 @@ import numpy as np
 
 from drake_dock.config.control import ControlConfig, WeightingConfig
 from drake_dock.config.features import BlobDetectorConfig
-from drake_dock.config.hardware import LcmConfig
+from drake_dock.config.hardware import HardwareConfig, LcmConfig
 from drake_dock.config.perception import PerceptionConfig
 from drake_dock.free_flyer import VehicleParams
 
@@ -133,6 +133,8 @@ class Scenario:
     # Which I/O the diagram uses: sim, lcm or mavlink.
     io: str = "sim"
     lcm: LcmConfig = field(default_factory=LcmConfig)
+    # Hardware variant: command rate, safety limits, MAVLink link, logging (io = lcm or mavlink).
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
 
 
 def load_scenario(
