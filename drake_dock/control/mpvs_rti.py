@@ -1,0 +1,207 @@
+"""Real-time iteration (SQP-RTI, like the thesis's acados solver) of the MPVS OCP (5.18)-(5.19).
+
+Each tick: roll the augmented model (RK4, features (5.11)) out from the measured state along the
+shifted previous plan, linearise it with analytic Jacobians (A_k, B_k), condense the dynamics
+(z_k = zbar_k + G_k du), and solve ONE quadratic program in the command increments du and the FOV
+slacks zeta. The QP is a ``pydrake.solvers.MathematicalProgram`` built once; every tick only its
+numbers change (``QuadraticCost.UpdateCoefficients``, ``LinearConstraint.UpdateCoefficients``,
+``BoundingBoxConstraint.set_bounds``). Solver: OSQP by default; Clarabel, SNOPT, Ipopt selectable.
+
+Condensed QP (nv = 4N + N + 1 variables):
+    min  sum_k |zbar_k + G_k du - r_k|^2_{W_k} + |ubar + du|^2_R + sigma(zeta)          (5.19)
+    s.t. -1 - ubar <= du <= 1 - ubar,  zeta >= 0,
+         |vbar_k + G^v_k du| <= v_max,                      k = 1..N   (velocity limits)
+         g(xbar_k) + dg_k G^p_k du - zeta_k <= 0,           k = 0..N   (FOV cone (5.5)-(5.6))
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.solvers import (
+    ClarabelSolver,
+    IpoptSolver,
+    MathematicalProgram,
+    OsqpSolver,
+    SnoptSolver,
+    SolverOptions,
+)
+
+from drake_dock.config.control import ControlConfig
+from drake_dock.control.feature_dynamics import NU, NZ, rk4_rollout_fast
+from drake_dock.control.ocp import (
+    OcpData,
+    fov_cone,
+    hybrid_weight_diagonals,
+    stage_errors,
+    velocity_limits,
+)
+from drake_dock.free_flyer import VehicleParams
+
+SOLVERS = {
+    "osqp": OsqpSolver,
+    "clarabel": ClarabelSolver,
+    "snopt": SnoptSolver,
+    "ipopt": IpoptSolver,
+}
+
+
+def make_solver(name: str):
+    """A Drake solver instance by name (osqp, clarabel, snopt, ipopt); raises if unavailable."""
+    try:
+        solver = SOLVERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown solver {name!r}; choose one of {sorted(SOLVERS)}") from None
+    if not solver.available() or not solver.enabled():
+        raise RuntimeError(f"solver {name} is not available in this Drake build")
+    return solver
+
+
+def shift_plan(U: np.ndarray, shift_s: float, dt: float) -> np.ndarray:
+    """The plan U (N, 4) (ZOH steps of dt) advanced by shift_s: step k gets the plan's command
+    at t_k + shift_s, interpolated linearly between neighbouring steps (the last one repeats)."""
+    N = U.shape[0]
+    t = np.arange(N) * dt + shift_s
+    i0 = np.clip(np.floor(t / dt + 1e-9).astype(int), 0, N - 1)
+    i1 = np.clip(i0 + 1, 0, N - 1)
+    a = np.clip(t / dt - i0, 0.0, 1.0)[:, None]
+    return (1.0 - a) * U[i0] + a * U[i1]
+
+
+@dataclass
+class OcpSolution:
+    """Result of one solve."""
+
+    U: np.ndarray  # (N, 4) commands, in [-1, 1]
+    Z: np.ndarray  # (N+1, 18) nonlinear prediction of the plan
+    zeta: np.ndarray  # (N+1,) FOV slacks
+    success: bool
+    solve_time_ms: float  # wall time of the whole tick (linearise + update + solve)
+    qp_time_ms: float  # wall time of the solver call only
+    cost: float
+    solver_status: str = ""
+
+
+class MpvsRti:
+    """The RTI solver of (5.18)-(5.19). Build once, call :meth:`solve` every tick."""
+
+    def __init__(self, cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray,
+                 solver: str | None = None):
+        self.cfg = cfg
+        self.vehicle = vehicle
+        self.K = np.asarray(K, dtype=float)
+        self.N = int(cfg.horizon_steps)
+        self.dt = float(cfg.horizon_step_s)
+        N = self.N
+        self.nu = NU * N
+        self.nv = self.nu + N + 1
+        self.solver_name = solver or cfg.solver
+        self.solver = make_solver(self.solver_name)
+        self.options = SolverOptions()
+        if self.solver_name == "osqp":
+            sid = OsqpSolver.id()
+            self.options.SetOption(sid, "eps_abs", cfg.qp_tolerance)
+            self.options.SetOption(sid, "eps_rel", cfg.qp_tolerance)
+            self.options.SetOption(sid, "max_iter", int(cfg.qp_max_iterations))
+            self.options.SetOption(sid, "polishing", 1)
+            self.options.SetOption(sid, "verbose", 0)
+        # --- the QP, built once --------------------------------------------------------------
+        prog = MathematicalProgram()
+        self.du = prog.NewContinuousVariables(self.nu, "du")
+        self.zeta = prog.NewContinuousVariables(N + 1, "zeta")
+        self.vars = np.concatenate([self.du, self.zeta])
+        self.cost = prog.AddQuadraticCost(np.eye(self.nv), np.zeros(self.nv), self.vars,
+                                          is_convex=True).evaluator()
+        self.du_bounds = prog.AddBoundingBoxConstraint(-np.ones(self.nu), np.ones(self.nu),
+                                                       self.du).evaluator()
+        self.zeta_bounds = prog.AddBoundingBoxConstraint(np.zeros(N + 1),
+                                                         np.full(N + 1, np.inf),
+                                                         self.zeta).evaluator()
+        self.n_rows = 3 * N + N + 1
+        self.lin = prog.AddLinearConstraint(np.zeros((self.n_rows, self.nv)),
+                                            np.full(self.n_rows, -np.inf),
+                                            np.full(self.n_rows, np.inf), self.vars).evaluator()
+        self.prog = prog
+        F, m = vehicle.max_thrust_n, vehicle.mass_kg
+        self.max_accel = np.array([2 * F / m, 2 * F / m,
+                                   4 * F * vehicle.lever_arm_m / vehicle.inertia_kg_m2[2]])
+        self.R = np.tile(np.asarray(cfg.r_diag, dtype=float), N)
+
+    # ------------------------------------------------------------------------------------------
+    def linearize(self, z0: np.ndarray, U_guess: np.ndarray):
+        """Rollout zbar (N+1, 18) and condensed sensitivities G (N+1, 18, 4N) of the guess."""
+        Zb, Ad, Bd = rk4_rollout_fast(z0, U_guess, self.dt, self.vehicle, self.K,
+                                      self.cfg.propagate_depths, jacobians=True)
+        N = self.N
+        G = np.zeros((N + 1, NZ, self.nu))
+        for k in range(N):
+            G[k + 1] = Ad[k] @ G[k]
+            G[k + 1][:, NU * k:NU * (k + 1)] += Bd[k]
+        return Zb, G
+
+    def update_qp(self, data: OcpData, U_guess: np.ndarray):
+        """Linearise along U_guess and write the QP's numbers in place; returns (Zb, G)."""
+        cfg, N = self.cfg, self.N
+        Zb, G = self.linearize(data.z0, U_guess)
+        stage, terminal = hybrid_weight_diagonals(cfg, data.w_p, data.w_s)
+        W = np.tile(stage, (N + 1, 1))
+        W[-1] = terminal
+        E = stage_errors(Zb, data)
+        WG = W[:, :, None] * G
+        H = np.einsum("kia,kib->ab", G, WG)
+        H[np.diag_indices(self.nu)] += self.R
+        g = np.einsum("kia,ki->a", WG, E) + self.R * U_guess.reshape(-1)
+        Q = np.zeros((self.nv, self.nv))
+        Q[: self.nu, : self.nu] = 2.0 * H
+        Q[self.nu:, self.nu:] = np.eye(N + 1) * cfg.fov_slack_quadratic
+        b = np.concatenate([2.0 * g, np.full(N + 1, cfg.fov_slack_linear)])
+        Q = 0.5 * (Q + Q.T)
+        self.cost.UpdateCoefficients(Q, b, 0.0, is_convex=True)
+        ubar = U_guess.reshape(-1)
+        self.du_bounds.set_bounds(-1.0 - ubar, 1.0 - ubar)
+        # Linear rows: velocity limits k = 1..N, then FOV k = 0..N.
+        A = np.zeros((self.n_rows, self.nv))
+        lb = np.full(self.n_rows, -np.inf)
+        ub = np.full(self.n_rows, np.inf)
+        times = np.arange(1, N + 1) * self.dt
+        vlim = velocity_limits(cfg, data.z0[3:6], times, self.max_accel)
+        A[: 3 * N, : self.nu] = G[1:, 3:6, :].reshape(3 * N, self.nu)
+        vb = Zb[1:, 3:6].reshape(-1)
+        lb[: 3 * N] = -vlim.reshape(-1) - vb
+        ub[: 3 * N] = vlim.reshape(-1) - vb
+        if data.fov_target_xy is not None:
+            gk, dg = fov_cone(Zb[:, :6], data.fov_target_xy, np.radians(cfg.fov_half_angle_deg))
+            A[3 * N:, : self.nu] = np.einsum("ki,kia->ka", dg, G[:, :3, :])
+            A[3 * N:, self.nu:] = -np.eye(N + 1)
+            ub[3 * N:] = -gk
+        self.lin.UpdateCoefficients(A, lb, ub)
+        return Zb, G
+
+    def solve(self, data: OcpData, U_guess: np.ndarray) -> OcpSolution:
+        """One SQP step from U_guess (the shifted previous plan) at the measured state data.z0."""
+        t0 = time.perf_counter()
+        U_guess = np.clip(np.asarray(U_guess, dtype=float).reshape(self.N, NU), -1.0, 1.0)
+        self.update_qp(data, U_guess)
+        t1 = time.perf_counter()
+        result = self.solver.Solve(self.prog, np.zeros(self.nv), self.options)
+        t2 = time.perf_counter()
+        ok = bool(result.is_success())
+        sol = result.GetSolution(self.vars) if ok else np.full(self.nv, np.nan)
+        ok = ok and bool(np.all(np.isfinite(sol)))
+        if ok:
+            U = np.clip(U_guess + sol[: self.nu].reshape(self.N, NU), -1.0, 1.0)
+            zeta = np.maximum(sol[self.nu:], 0.0)
+        else:
+            U = U_guess
+            zeta = np.zeros(self.N + 1)
+        Z = rk4_rollout_fast(data.z0, U, self.dt, self.vehicle, self.K,
+                             self.cfg.propagate_depths, jacobians=False)
+        from drake_dock.control.ocp import ocp_cost
+
+        cost = ocp_cost(Z, U, zeta, data, self.cfg) if ok else float("nan")
+        t3 = time.perf_counter()
+        status = result.get_solution_result().name
+        return OcpSolution(U=U, Z=Z, zeta=zeta, success=ok, solve_time_ms=(t3 - t0) * 1e3,
+                           qp_time_ms=(t2 - t1) * 1e3, cost=cost, solver_status=status)

@@ -1,0 +1,134 @@
+"""The MPVS optimal control problem (5.18)-(5.19): weights (Table 5.1, (5.17)), FOV cone (5.3)-(5.6),
+problem data shared by the real-time-iteration QP (:mod:`mpvs_rti`) and the full NLP
+(:mod:`mpvs_nlp`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_dock.config.control import ControlConfig
+from drake_dock.control.feature_dynamics import NS, NX, NZ, S_SLICE
+from drake_dock.free_flyer import wrap_angle
+from drake_dock.geometry import X_BC
+
+# Indices of Table 5.1's 10-entry diagonal (p(3), v(3), attitude(1), omega(3)) used by the planar
+# state [x, y, yaw, vx, vy, omega]: p_x, p_y, attitude, v_x, v_y, omega_z.
+PLANAR_FROM_TABLE_5_1 = (0, 1, 6, 3, 4, 9)
+
+_p_BC_xy = X_BC().translation()[:2].copy()  # camera link origin in the base (-0.1, 0)
+_c_B_xy = X_BC().rotation().matrix()[:2, 0].copy()  # camera axis x_C in the base (-1, 0)
+
+
+def planar_diagonal(diag10) -> np.ndarray:
+    """The 6 planar entries of a Table 5.1 diagonal (see PLANAR_FROM_TABLE_5_1)."""
+    d = np.asarray(diag10, dtype=float)
+    if d.shape != (10,):
+        raise ValueError(f"expected a 10-entry diagonal, got {d.shape}")
+    return d[list(PLANAR_FROM_TABLE_5_1)]
+
+
+def hybrid_weight_diagonals(cfg: ControlConfig, w_p: float, w_s: float):
+    """Stage and terminal diagonals (18,) on z18 of (5.17).
+
+    Q_hybrid = w_p Q_p + w_s Q_s and S_hybrid = w_s S_s (stage); P_hybrid = w_p P_p + w_s P_s and
+    W_hybrid = w_s W_s (terminal, the "amplified constant" of Table 5.1). Depths carry no cost.
+    """
+    qp, qs = planar_diagonal(cfg.q_pbvs), planar_diagonal(cfg.q_ibvs)
+    stage = np.zeros(NZ)
+    terminal = np.zeros(NZ)
+    stage[:NX] = w_p * qp + w_s * qs
+    terminal[:NX] = w_p * cfg.terminal_factor_pbvs * qp + w_s * cfg.terminal_factor_ibvs * qs
+    stage[S_SLICE] = w_s * cfg.s_ibvs_per_px2
+    terminal[S_SLICE] = w_s * cfg.s_ibvs_per_px2 * cfg.terminal_factor_features
+    return stage, terminal
+
+
+def fov_cone(x6: np.ndarray, p_target_W_xy: np.ndarray, half_angle_rad: float):
+    """g(x) of (5.5) in the floor plane and its gradient w.r.t. (x, y, yaw).
+
+    r = p_o - p_C is the line of sight from the camera link origin to the target (5.3), c_cam the
+    camera axis; g = cos(theta_max) |r| - c_cam . r <= 0 keeps the target inside the cone.
+    Batched over leading axes of x6.
+    """
+    x6 = np.asarray(x6, dtype=float)
+    psi = x6[..., 2]
+    c, s = np.cos(psi), np.sin(psi)
+    px, py = _p_BC_xy
+    ax, ay = _c_B_xy
+    pCx = x6[..., 0] + c * px - s * py
+    pCy = x6[..., 1] + s * px + c * py
+    rx = p_target_W_xy[0] - pCx
+    ry = p_target_W_xy[1] - pCy
+    cax = c * ax - s * ay
+    cay = s * ax + c * ay
+    norm = np.sqrt(rx * rx + ry * ry) + 1e-12
+    ct = np.cos(half_angle_rad)
+    g = ct * norm - (cax * rx + cay * ry)
+    # d r / d psi = -d p_C / d psi;  d c / d psi
+    drx = -(-s * px - c * py)
+    dry = -(c * px - s * py)
+    dcax = -s * ax - c * ay
+    dcay = c * ax - s * ay
+    grad = np.zeros(x6.shape[:-1] + (3,))
+    grad[..., 0] = ct * (-rx / norm) + cax
+    grad[..., 1] = ct * (-ry / norm) + cay
+    grad[..., 2] = ct * (rx * drx + ry * dry) / norm - (cax * drx + cay * dry + dcax * rx
+                                                         + dcay * ry)
+    return g, grad
+
+
+@dataclass
+class OcpData:
+    """Numbers of one OCP instance (the parameters that change every tick)."""
+
+    # Augmented initial state z18 = [x6, s (8 px), Z (4 m)].
+    z0: np.ndarray
+    # Reference planar state r (6) held over the horizon (pose + velocity, map frame).
+    reference: np.ndarray
+    # Desired features s_d (8 px).
+    s_star: np.ndarray
+    # Hybrid weights (5.15)-(5.17).
+    w_p: float = 1.0
+    w_s: float = 0.0
+    # Target of the FOV cone (5.3), map frame xy [m].
+    fov_target_xy: np.ndarray | None = None
+
+    def reference_z(self) -> np.ndarray:
+        """r as a z18 with the yaw unwrapped next to the current yaw, s_d in the feature slots."""
+        r = np.zeros(NZ)
+        r[:NX] = self.reference
+        r[2] = self.z0[2] + wrap_angle(self.reference[2] - self.z0[2])
+        r[S_SLICE] = self.s_star
+        return r
+
+
+def stage_errors(Z: np.ndarray, data: OcpData) -> np.ndarray:
+    """z_k - r_k for each row of Z (yaw error wrapped)."""
+    E = Z - data.reference_z()
+    E[:, 2] = wrap_angle(E[:, 2])
+    E[:, NX + NS:] = 0.0
+    return E
+
+
+def ocp_cost(Z: np.ndarray, U: np.ndarray, zeta: np.ndarray, data: OcpData,
+             cfg: ControlConfig) -> float:
+    """J of (5.19) for a trajectory (Z (N+1, 18), U (N, 4), slacks zeta (N+1))."""
+    stage, terminal = hybrid_weight_diagonals(cfg, data.w_p, data.w_s)
+    E = stage_errors(Z, data)
+    R = np.asarray(cfg.r_diag, dtype=float)
+    J = float(np.sum(E[:-1] ** 2 * stage) + np.sum(E[-1] ** 2 * terminal))
+    J += float(np.sum(U**2 * R))
+    J += float(np.sum(0.5 * cfg.fov_slack_quadratic * zeta**2 + cfg.fov_slack_linear * zeta))
+    return J
+
+
+def velocity_limits(cfg: ControlConfig, v0: np.ndarray, times: np.ndarray, max_accel: np.ndarray):
+    """Per-step |v| limits (len(times), 3): the configured limits, relaxed where the current velocity
+    exceeds them by what half the available deceleration can remove by then (keeps the QP
+    feasible)."""
+    vmax = np.array([cfg.max_speed_m_s, cfg.max_speed_m_s, cfg.max_yaw_rate_rad_s])
+    reach = np.abs(v0)[None, :] - 0.5 * max_accel[None, :] * times[:, None]
+    return np.maximum(vmax[None, :], reach + 1e-3)
