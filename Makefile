@@ -24,11 +24,12 @@ bench: setup
 
 setup: system-deps $(STAMP)
 
-# Open3D needs libusb-1.0 and libgomp at import time; Drake's VTK renderer needs nothing else headless.
+# Open3D needs libusb-1.0 and libgomp at import time; graphviz draws the diagram wiring (SVG).
+# Drake's VTK renderer needs nothing else headless.
 system-deps:
-	@if ! ldconfig -p | grep -q 'libusb-1.0.so.0' || ! ldconfig -p | grep -q 'libgomp.so.1'; then \
-	  echo "Installing Debian packages libusb-1.0-0 libgomp1"; \
-	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0 libgomp1; \
+	@if ! ldconfig -p | grep -q 'libusb-1.0.so.0' || ! ldconfig -p | grep -q 'libgomp.so.1' || ! command -v dot >/dev/null; then \
+	  echo "Installing Debian packages libusb-1.0-0 libgomp1 graphviz"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0 libgomp1 graphviz; \
 	fi
 
 $(STAMP): pyproject.toml

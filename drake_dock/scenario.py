@@ -95,8 +95,11 @@ class CameraParams:
 class SimulationConfig:
     """Simulator settings."""
 
-    # Discrete time step of the MultibodyPlant [s] (0 = continuous).
-    plant_time_step_s: float = 0.002
+    # Time step of the MultibodyPlant [s]; 0 = continuous (error-controlled integration, which
+    # matches the prediction model (3.13) to < 1 mm over 10 s; a 1 ms discrete plant drifts 0.08 deg).
+    plant_time_step_s: float = 0.0
+    # Integrator accuracy of the continuous plant (relative).
+    integrator_accuracy: float = 1e-6
     # Target real-time rate for interactive runs (0 = as fast as possible).
     target_realtime_rate: float = 0.0
     # Model a magnetic capture force near contact (the real station has one).

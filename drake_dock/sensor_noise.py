@@ -1,8 +1,22 @@
-"""RGB-D sensor noise model: range-dependent depth noise, pixel noise and dropouts (seeded)."""
+"""RGB-D sensor noise model: range-dependent depth noise, pixel noise and dropouts (seeded).
 
+Gaussian fields come from OpenCV's ``randn`` (about 3x faster than numpy's generator on a
+640x480 frame), seeded from the caller's numpy Generator, so a seed still fixes every frame.
+"""
+
+import cv2
 import numpy as np
 
 from drake_dock.scenario import NoiseConfig
+
+
+def _gaussian_field(shape, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """float32 N(0, sigma^2) samples of ``shape``, seeded from ``rng``."""
+    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+    # One channel of shape (rows, everything else): randn's scalar sigma applies to channel 0 only.
+    field = np.empty((shape[0], int(np.prod(shape[1:]))), np.float32)
+    cv2.randn(field, 0.0, float(sigma))
+    return field.reshape(shape)
 
 
 def add_depth_noise(
@@ -14,14 +28,13 @@ def add_depth_noise(
     the convention of Drake's depth images beyond the far plane.
     """
     depth = np.array(depth_m, dtype=np.float32, copy=True)
-    finite = np.isfinite(depth) & (depth > 0)
     if config.depth_sigma_at_1m > 0:
+        finite = np.isfinite(depth) & (depth > 0)
+        unit = _gaussian_field(depth.shape, 1.0, rng)
         z = depth[finite]
-        depth[finite] = z + rng.standard_normal(z.shape).astype(np.float32) * (
-            config.depth_sigma_at_1m * z * z
-        )
+        depth[finite] = z + unit[finite] * (config.depth_sigma_at_1m * z * z)
     if config.dropout > 0:
-        drop = rng.random(depth.shape) < config.dropout
+        drop = rng.random(depth.shape, dtype=np.float32) < config.dropout
         depth[drop] = np.inf
     return depth
 
@@ -30,7 +43,6 @@ def add_color_noise(rgba: np.ndarray, config: NoiseConfig, rng: np.random.Genera
     """Noisy copy of an RGB(A) uint8 image: additive Gaussian noise of pixel_sigma levels on RGB."""
     out = np.array(rgba, copy=True)
     if config.pixel_sigma > 0:
-        rgb = out[..., :3].astype(np.float32)
-        rgb += rng.standard_normal(rgb.shape).astype(np.float32) * config.pixel_sigma
-        out[..., :3] = np.clip(rgb, 0, 255).astype(np.uint8)
+        noise = _gaussian_field(out[..., :3].shape, config.pixel_sigma, rng)
+        out[..., :3] = cv2.add(out[..., :3], noise, dtype=cv2.CV_8U)
     return out

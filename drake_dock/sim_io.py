@@ -120,8 +120,13 @@ def add_rgbd_sensor(builder, plant, scene_graph, base_body, camera: CameraParams
     return sensor
 
 
-def add_simulated_robot(builder: DiagramBuilder, scenario: Scenario) -> SimulatedRobot:
-    """Plant, scene graph, thruster allocation, camera and noise: the simulated robot side."""
+def add_simulated_robot(
+    builder: DiagramBuilder, scenario: Scenario, *, with_camera: bool = True
+) -> SimulatedRobot:
+    """Plant, scene graph, thruster allocation, camera and noise: the simulated robot side.
+
+    ``with_camera=False`` leaves out the sensor (plant-only tests); then the image ports are None.
+    """
     plant_config = MultibodyPlantConfig(time_step=scenario.simulation.plant_time_step_s)
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
     plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))  # air bearings carry the weight
@@ -139,6 +144,14 @@ def add_simulated_robot(builder: DiagramBuilder, scenario: Scenario) -> Simulate
     )
     builder.Connect(plant.get_state_output_port(robot), allocation.GetInputPort("robot_state"))
 
+    if not with_camera:
+        ports = RobotIoPorts(
+            robot_state=plant.get_state_output_port(robot),
+            color_image=None,
+            depth_image=None,
+            thrust_command=allocation.GetInputPort("thrust_command"),
+        )
+        return SimulatedRobot(ports, plant, scene_graph, None, None, allocation, joint)
     sensor = add_rgbd_sensor(builder, plant, scene_graph, base, scenario.camera)
     cam = scenario.camera
     noise = builder.AddSystem(

@@ -112,7 +112,7 @@ PROBE_BASE_RADIUS_M = 0.045
 PROBE_TIP_RADIUS_M = 0.012
 
 # Robot centre in S when the cones are mated: x = DOCKED_OFFSET_M, y = 0, yaw = station yaw.
-DOCKED_OFFSET_M = 0.45
+DOCKED_OFFSET_M = 0.458
 
 STATION_BOXES: list[Box] = [*_frame_boxes(), PANEL, GUIDE_STANDOFF]
 

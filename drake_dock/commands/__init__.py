@@ -7,4 +7,6 @@ imports stay inside ``run`` so that ``drake-dock --help`` is fast. Add a module'
 
 COMMAND_MODULES = [
     "view",
+    "bench",
+    "demo",
 ]

@@ -1,0 +1,112 @@
+"""Timing of pipeline stages: medians and p95 over repeated runs (``drake-dock bench``)."""
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class StageTiming:
+    """Wall-clock timings of one stage [ms]."""
+
+    samples_ms: list[float]
+
+    @property
+    def median_ms(self) -> float:
+        return float(np.median(self.samples_ms))
+
+    @property
+    def p95_ms(self) -> float:
+        return float(np.percentile(self.samples_ms, 95))
+
+    def as_dict(self) -> dict:
+        return {"median_ms": self.median_ms, "p95_ms": self.p95_ms, "n": len(self.samples_ms)}
+
+
+def time_calls(function: Callable[[int], object], repeats: int, warmup: int = 2) -> StageTiming:
+    """Call ``function(i)`` warmup + repeats times; time the last ``repeats`` calls."""
+    for i in range(warmup):
+        function(i)
+    samples = []
+    for i in range(repeats):
+        start = time.perf_counter()
+        function(warmup + i)
+        samples.append(1000.0 * (time.perf_counter() - start))
+    return StageTiming(samples)
+
+
+def bench_render(scenario, repeats: int = 30) -> dict[str, StageTiming]:
+    """ms per noise-free RGB-D frame (colour + depth) at the scenario's camera and at half size."""
+    from drake_dock.rendering import RgbdRenderer
+
+    results = {}
+    for label, factor in (("render", 1.0), ("render_half_resolution", 0.5)):
+        s = _with_camera(scenario, scenario.camera.scaled(factor))
+        renderer = RgbdRenderer(s)
+        poses = _poses_in_view(repeats + 2)
+        results[label] = time_calls(lambda i, r=renderer: r.render(*poses[i]), repeats)
+    return results
+
+
+def bench_noise(scenario, repeats: int = 30) -> StageTiming:
+    """ms to add depth + colour noise to one frame at the scenario's camera resolution."""
+    from drake_dock.sensor_noise import add_color_noise, add_depth_noise
+
+    cam = scenario.camera
+    rng = np.random.default_rng(0)
+    depth = np.full((cam.height, cam.width), 2.0, np.float32)
+    rgba = np.full((cam.height, cam.width, 4), 120, np.uint8)
+
+    def once(_):
+        add_depth_noise(depth, scenario.noise, rng)
+        add_color_noise(rgba, scenario.noise, rng)
+
+    return time_calls(once, repeats)
+
+
+def _poses_in_view(n: int) -> list[tuple[float, float, float]]:
+    rng = np.random.default_rng(1)
+    return [
+        (float(rng.uniform(1.2, 2.1)), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.1, 0.1)))
+        for _ in range(n)
+    ]
+
+
+def _with_camera(scenario, camera):
+    import copy
+
+    s = copy.deepcopy(scenario)
+    s.camera = camera
+    return s
+
+
+def bench_all(scenario, repeats: int = 30, progress=None) -> dict:
+    """Every stage that exists; the contract's bench.json layout."""
+    say = progress or (lambda _msg: None)
+    stages: dict[str, StageTiming] = {}
+    say("timing render ...")
+    stages.update(bench_render(scenario, repeats))
+    say("timing noise ...")
+    stages["noise"] = bench_noise(scenario, repeats)
+    for name, function in _optional_stage_benchmarks():
+        say(f"timing {name} ...")
+        stages[name] = function(scenario, repeats)
+    real_time_factor = None
+    try:
+        from drake_dock.episode import measure_real_time_factor
+    except ImportError:
+        pass
+    else:
+        say("timing the closed loop ...")
+        real_time_factor = measure_real_time_factor(scenario)
+    return {
+        "stages": {name: timing.as_dict() for name, timing in stages.items()},
+        "real_time_factor": real_time_factor,
+    }
+
+
+def _optional_stage_benchmarks():
+    """Stage benchmarks of the perception and control packages, where they exist."""
+    return []

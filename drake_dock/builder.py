@@ -1,0 +1,151 @@
+"""The one builder: the docking diagram from a Scenario, simulated or hardware robot side.
+
+The robot side (:func:`drake_dock.sim_io.add_simulated_robot`, or the hardware I/O when
+``scenario.io`` is ``lcm``/``mavlink``) offers :class:`~drake_dock.io_ports.RobotIoPorts`; the
+autonomy side (perception, supervisor, scheduler, controller) only ever sees those ports.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.perception import DepthImageToPointCloud
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource, VectorLogSink
+from pydrake.trajectories import PiecewisePolynomial
+
+from drake_dock.io_ports import RobotIoPorts
+from drake_dock.scenario import Scenario
+from drake_dock.systems.camera_pose import CameraPose
+
+
+@dataclass
+class ThrustSchedule:
+    """A scripted thrust sequence: u_k held from times[k] to times[k + 1] (zero-order hold)."""
+
+    # Switching times [s], increasing, starting at 0.
+    times: list[float]
+    # Commands, one row of 4 values in [-1, 1] per switching time.
+    commands: list[list[float]]
+
+    def trajectory(self) -> PiecewisePolynomial:
+        times = np.asarray(self.times, dtype=float)
+        commands = np.asarray(self.commands, dtype=float)
+        if times.ndim != 1 or commands.shape != (times.size, 4):
+            raise ValueError("ThrustSchedule needs one 4-vector command per switching time")
+        # ZOH needs a final breakpoint; hold the last command for an extra second.
+        t = np.append(times, times[-1] + 1.0)
+        u = np.vstack([commands, commands[-1]]).T
+        return PiecewisePolynomial.ZeroOrderHold(t, u)
+
+
+def demo_thrust_schedule() -> ThrustSchedule:
+    """A few seconds of scripted thrust that keep the station in view: back up, sway, brake."""
+    return ThrustSchedule(
+        times=[0.0, 2.0, 3.0, 4.0, 5.0, 7.0],
+        commands=[
+            [-0.5, -0.5, 0.0, 0.0],
+            [0.04, -0.04, 0.3, 0.3],
+            [-0.04, 0.04, -0.3, -0.3],
+            [0.0, 0.0, 0.0, 0.0],
+            [0.5, 0.5, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0],
+        ],
+    )
+
+
+@dataclass
+class DockingDiagram:
+    """The built diagram and the handles the runners need."""
+
+    diagram: Diagram
+    scenario: Scenario
+    meshcat: Meshcat | None
+    # Named subsystems (robot side, perception, control, ...), for contexts and ports.
+    systems: dict = field(default_factory=dict)
+    # Named loggers of vector signals (VectorLogSink).
+    loggers: dict = field(default_factory=dict)
+    # The simulated robot handles (None for hardware).
+    robot: object | None = None
+
+
+def add_robot_side(builder: DiagramBuilder, scenario: Scenario, meshcat: Meshcat | None):
+    """The robot side for ``scenario.io``; returns (RobotIoPorts, simulated robot or None)."""
+    if scenario.io == "sim":
+        from drake_dock.sim_io import add_simulated_robot
+
+        robot = add_simulated_robot(builder, scenario)
+        if meshcat is not None:
+            params = MeshcatVisualizerParams(role=Role.kIllustration, prefix="scene")
+            MeshcatVisualizer.AddToBuilder(builder, robot.scene_graph, meshcat, params)
+        return robot.ports, robot
+    from drake_dock.hardware.hardware_io import add_hardware_io
+
+    return add_hardware_io(builder, scenario), None
+
+
+def build_diagram(
+    scenario: Scenario,
+    *,
+    meshcat: Meshcat | None = None,
+    thrust_schedule: ThrustSchedule | None = None,
+    log_period_s: float = 0.05,
+) -> DockingDiagram:
+    """Build the docking diagram of ``scenario``.
+
+    With ``thrust_schedule`` the thrust comes from that scripted sequence (the ``view`` command);
+    otherwise from the autonomy side (perception -> supervisor -> scheduler -> MPVS controller).
+    """
+    builder = DiagramBuilder()
+    ports, robot = add_robot_side(builder, scenario, meshcat)
+    systems: dict = {}
+    loggers: dict = {}
+
+    camera_pose = builder.AddSystem(CameraPose())
+    camera_pose.set_name("camera_pose")
+    builder.Connect(ports.robot_state, camera_pose.GetInputPort("robot_state"))
+    systems["camera_pose"] = camera_pose
+
+    if robot is not None:
+        to_cloud = builder.AddSystem(
+            DepthImageToPointCloud(robot.sensor.default_depth_render_camera().core().intrinsics())
+        )
+        to_cloud.set_name("depth_to_point_cloud")
+        builder.Connect(ports.depth_image, to_cloud.depth_image_input_port())
+        builder.Connect(camera_pose.GetOutputPort("X_WO"), to_cloud.camera_pose_input_port())
+        systems["depth_to_point_cloud"] = to_cloud
+
+    if thrust_schedule is not None:
+        source = builder.AddSystem(TrajectorySource(thrust_schedule.trajectory()))
+        source.set_name("scripted_thrust")
+        builder.Connect(source.get_output_port(), ports.thrust_command)
+        thrust_port = source.get_output_port()
+    else:
+        from drake_dock.autonomy import add_autonomy
+
+        thrust_port = add_autonomy(builder, scenario, ports, systems, loggers, meshcat,
+                                   log_period_s=log_period_s)
+
+    loggers["robot_state"] = _log(builder, ports.robot_state, 6, log_period_s, "log_robot_state")
+    loggers["thrust"] = _log(builder, thrust_port, 4, log_period_s, "log_thrust")
+    diagram = builder.Build()
+    diagram.set_name("drake_dock")
+    return DockingDiagram(diagram, scenario, meshcat, systems, loggers, robot)
+
+
+def _log(builder, port, size: int, period_s: float, name: str) -> VectorLogSink:
+    sink = builder.AddSystem(VectorLogSink(size, period_s))
+    sink.set_name(name)
+    builder.Connect(port, sink.get_input_port())
+    return sink
+
+
+def robot_ports_summary(ports: RobotIoPorts) -> dict[str, str]:
+    """Names and sizes of the robot-side ports (vector size or abstract), for the I/O tests."""
+    summary = {}
+    for name in ("robot_state", "color_image", "depth_image", "thrust_command"):
+        port = getattr(ports, name)
+        summary[name] = str(port.size()) if port.get_data_type().name == "kVectorValued" else (
+            "abstract"
+        )
+    return summary

@@ -1,0 +1,36 @@
+"""``drake-dock bench``: time each pipeline stage and write bench.json."""
+
+import argparse
+from pathlib import Path
+
+NAME = "bench"
+HELP = "Time each stage (render, noise, preprocess, goicp, gicp, blobs, scheduler, mpvs)."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default=None, help="scenario YAML (default diagrams/sim.yaml)")
+    parser.add_argument("--out", default="out/bench", help="output folder (default out/bench)")
+    parser.add_argument("--repeats", type=int, default=30, help="timed runs per stage")
+
+
+def run(args: argparse.Namespace) -> int:
+    from drake_dock.benchmark import bench_all
+    from drake_dock.cli import UserError
+    from drake_dock.outputs import write_json
+    from drake_dock.paths import DIAGRAMS_DIR
+    from drake_dock.scenario import load_scenario
+
+    if args.repeats < 1:
+        raise UserError(f"--repeats must be at least 1, got {args.repeats}")
+    scenario = load_scenario(args.scenario or DIAGRAMS_DIR / "sim.yaml")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report = bench_all(scenario, repeats=args.repeats, progress=print)
+    write_json(out / "bench.json", report)
+    width = max(len(name) for name in report["stages"])
+    for name, figures in report["stages"].items():
+        print(f"{name:<{width}}  median {figures['median_ms']:8.2f} ms   p95 "
+              f"{figures['p95_ms']:8.2f} ms   n={figures['n']}")
+    print(f"real-time factor: {report['real_time_factor']}")
+    print(out / "bench.json")
+    return 0
