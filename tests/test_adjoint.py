@@ -61,7 +61,7 @@ def test_optical_twist_from_planar_velocity_matches_differentiated_camera_pose()
     for _ in range(5):
         x6 = rng.uniform(-1, 1, 6) * np.array([2, 2, np.pi, 0.3, 0.3, 0.5])
         X_WB_t = planar_motion(x6)
-        xi_O_fd = body_twist_fd(lambda t: X_WB_t(t) @ geometry.X_BO())
+        xi_O_fd = body_twist_fd(lambda t, X_WB_t=X_WB_t: X_WB_t(t) @ geometry.X_BO())
         xi_O = geometry.optical_twist_from_planar_velocity(x6[2], x6[3:5], x6[5])
         np.testing.assert_allclose(xi_O, xi_O_fd, atol=1e-7)
         M, dM = F.optical_twist_jacobian(x6[2])

@@ -1,4 +1,4 @@
-"""Configuration of the blob fiducial detector (thesis 6.2.2)."""
+"""Configuration of the blob fiducial detector (thesis 6.2.2, limitations 7.2)."""
 
 from dataclasses import dataclass
 
@@ -9,3 +9,43 @@ class BlobDetectorConfig:
 
     # Period of the detector update [s] (the thesis ran it at 30 Hz).
     period_s: float = 1.0 / 30.0
+    # Dark threshold as a fraction of the bright reference level (HSV value channel) [-]; pixels
+    # darker than this fraction of the reference are candidate fiducial ink.
+    dark_fraction: float = 0.45
+    # Percentile of the image's value channel that is the bright reference [%]; scales with the
+    # lighting, so a darker scene lowers the threshold with it.
+    bright_percentile: float = 95.0
+    # Accepted semi-major axis of a blob [px].
+    min_radius_px: float = 2.0
+    max_radius_px: float = 90.0
+    # Minimum minor/major axis ratio of a blob (a disk seen up to ~70 deg off its normal) [-].
+    min_axis_ratio: float = 0.3
+    # Accepted ratio of the contour's area to that of its moment ellipse [-] (1 = perfect ellipse).
+    min_ellipse_fill: float = 0.8
+    max_ellipse_fill: float = 1.2
+    # Blobs at least this large [px, semi-major axis] must show their light centre as a hole.
+    min_radius_for_centre_px: float = 3.5
+    # Accepted (light-centre area) / (disk area) ratio [-]; the model's is (7/18)^2 = 0.15.
+    min_centre_area_ratio: float = 0.04
+    max_centre_area_ratio: float = 0.40
+    # Maximum offset of the light centre from the disk centre, in semi-major axes [-].
+    max_centre_offset: float = 0.35
+    # Maximum mean chroma (max - min of R, G, B) of the ink [levels of 255]: grey, not coloured.
+    max_chroma: float = 40.0
+    # Minimum contrast between the surround and the ink [levels of 255].
+    min_contrast: float = 25.0
+    # At most this many candidates (best shaped first) enter the correspondence search.
+    max_candidates: int = 8
+    # Layout fit: maximum RMS reprojection error of an accepted correspondence [px].
+    max_layout_residual_px: float = 4.0
+    # Layout fit: the runner-up correspondence must be worse by this factor (else ambiguous) [-].
+    ambiguity_ratio: float = 3.0
+    # Accepted ratio of a blob's measured to its predicted semi-major axis [-].
+    min_size_ratio: float = 0.6
+    max_size_ratio: float = 1.6
+    # Gate around the features predicted from the station pose estimate [px].
+    prediction_gate_px: float = 60.0
+    # Half width of the window of the robust (median) depth around each feature [px].
+    depth_window_px: int = 2
+    # Light centre at least this large [px, equivalent radius] refines the centre (r^2 bias fit).
+    min_centre_radius_for_refinement_px: float = 2.5

@@ -19,7 +19,7 @@ from drake_dock import geometry, station_geometry
 
 
 def pixels_to_normalized(s: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Normalised coordinates x = (u - cx)/fx, y = (v - cy)/fy of (N, 2) pixels, inverse of (2.4)."""
+    """Normalised coordinates x = (u - cx)/fx, y = (v - cy)/fy of (N, 2) pixels, (2.4) inverted."""
     s = np.asarray(s, dtype=float).reshape(-1, 2)
     K = np.asarray(K, dtype=float)
     return np.column_stack([(s[:, 0] - K[0, 2]) / K[0, 0], (s[:, 1] - K[1, 2]) / K[1, 1]])
