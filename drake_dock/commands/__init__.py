@@ -9,4 +9,7 @@ COMMAND_MODULES = [
     "view",
     "bench",
     "demo",
+    "hardware",
+    "emulate",
+    "replay",
 ]

@@ -48,8 +48,10 @@ class HardwareSafetyConfig:
     max_odometry_age_s: float = 0.25
     # Newest camera frame older than this [s] -> zero command ("stale_camera").
     max_camera_age_s: float = 0.5
-    # No heartbeat or odometry for this long [s] -> link loss, zero command (MAVLink).
+    # Neither heartbeat nor odometry for this long [s] -> link loss, zero command (MAVLink).
     link_timeout_s: float = 0.5
+    # No heartbeat for this long [s] -> link loss too (heartbeats come at 1 Hz) (MAVLink).
+    heartbeat_timeout_s: float = 2.5
     # Require the camera to be fresh for a non-zero command (off: odometry alone suffices).
     require_camera: bool = True
     # Start armed (commands pass when data are fresh). The `drake-dock hardware` runner starts

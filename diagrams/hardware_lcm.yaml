@@ -1,0 +1,21 @@
+# Hardware variant over LCM: odometry (drake_dock_lcm.odometry_t) and RGB-D frames
+# (lcmt_image_array) in, thrust commands (thrust_command_t) and status (status_t) out.
+# Run: drake-dock hardware --scenario diagrams/hardware_lcm.yaml
+# Loopback test against the emulator: drake-dock emulate --protocol lcm (second terminal).
+io: lcm
+lcm:
+  url: "udpm://239.255.76.67:7667?ttl=0"
+  odometry_channel: DOCK_ODOMETRY
+  rgbd_channel: DOCK_RGBD
+  thrust_channel: DOCK_THRUST
+  status_channel: DOCK_STATUS
+hardware:
+  command_rate_hz: 50.0
+  status_rate_hz: 2.0
+  log_path: hardware_logs/
+  log_images: true
+  safety:
+    max_odometry_age_s: 0.25
+    max_camera_age_s: 0.5
+    link_timeout_s: 0.5
+    require_camera: true

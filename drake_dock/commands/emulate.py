@@ -1,0 +1,94 @@
+"""``drake-dock emulate``: a vehicle emulator speaking the hardware protocols on loopback."""
+
+import argparse
+import math
+
+NAME = "emulate"
+HELP = "Emulate the free-flyer (model (3.13) + camera) over LCM or MAVLink for hardware tests."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--protocol", choices=["lcm", "mavlink"], default="lcm")
+    parser.add_argument("--scenario", default=None, help="scenario YAML (default: built-in)")
+    parser.add_argument("--lcm-url", default=None, help="override scenario lcm.url")
+    parser.add_argument(
+        "--mavlink-url",
+        default="udpout:127.0.0.1:14550",
+        help="robot side's MAVLink socket to send to (default %(default)s)",
+    )
+    parser.add_argument("--duration", type=float, default=30.0, help="seconds (bounded run)")
+    parser.add_argument("--renderer", choices=["synthetic", "render"], default="synthetic")
+    parser.add_argument("--image-scale", type=float, default=0.25)
+    parser.add_argument("--camera-rate", type=float, default=10.0, help="Hz")
+    parser.add_argument("--odometry-rate", type=float, default=50.0, help="Hz")
+    parser.add_argument(
+        "--initial-velocity",
+        type=float,
+        nargs=3,
+        default=[0.0, 0.0, 0.0],
+        metavar=("VX", "VY", "OMEGA"),
+    )
+    parser.add_argument(
+        "--silence-after",
+        type=float,
+        default=math.inf,
+        help="stop sending everything after S seconds (link loss)",
+    )
+    parser.add_argument(
+        "--camera-silence-after",
+        type=float,
+        default=math.inf,
+        help="stop sending frames after S seconds",
+    )
+    parser.add_argument(
+        "--malformed-every",
+        type=float,
+        default=0.0,
+        help="inject malformed messages every S seconds",
+    )
+    parser.add_argument("--report", default=None, help="write the run's report (JSON) here")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import signal
+    import threading
+
+    from drake_dock.cli import UserError
+    from drake_dock.hardware.emulator import EmulatorOptions, VehicleEmulator
+    from drake_dock.scenario import load_scenario
+
+    if not 0 < args.duration < 24 * 3600:
+        raise UserError(f"--duration must be in (0, 86400) s, got {args.duration}")
+    scenario = load_scenario(args.scenario)
+    if args.lcm_url:
+        scenario.lcm.url = args.lcm_url
+    options = EmulatorOptions(
+        protocol=args.protocol,
+        mavlink_url=args.mavlink_url,
+        odometry_rate_hz=args.odometry_rate,
+        camera_rate_hz=args.camera_rate,
+        image_scale=args.image_scale,
+        renderer=args.renderer,
+        initial_velocity=list(args.initial_velocity),
+        silence_after_s=args.silence_after,
+        camera_silence_after_s=args.camera_silence_after,
+        malformed_every_s=args.malformed_every,
+    )
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    emulator = VehicleEmulator(scenario, options)
+    print(f"emulating ({args.protocol}) for up to {args.duration:.1f} s", flush=True)
+    try:
+        report = emulator.run(args.duration, stop_event=stop)
+    except KeyboardInterrupt:
+        report = emulator.report
+    text = report.to_json()
+    if args.report:
+        with open(args.report, "w") as f:
+            f.write(text)
+    summary = json.loads(text)
+    for key in ("trace", "command_trace", "latency_ms"):
+        summary.pop(key, None)
+    print(json.dumps(summary))
+    return 0

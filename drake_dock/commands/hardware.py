@@ -1,0 +1,58 @@
+"""``drake-dock hardware``: run the docking diagram against the real robot (LCM or MAVLink)."""
+
+import argparse
+
+NAME = "hardware"
+HELP = "Run against hardware over LCM or MAVLink: preflight, live status, log, clean Ctrl-C stop."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="scenario YAML file (io: lcm|mavlink)")
+    parser.add_argument("--lcm-url", default=None, help="override scenario lcm.url")
+    parser.add_argument(
+        "--mavlink-url", default=None, help="MAVLink socket (udpin:HOST:PORT); implies io=mavlink"
+    )
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds after arming")
+    parser.add_argument(
+        "--controller",
+        choices=["auto", "autonomy", "hold", "zero"],
+        default="auto",
+        help="autonomy side, or a stand-in: hold the first pose / zero thrust (default auto)",
+    )
+    parser.add_argument(
+        "--log",
+        default=None,
+        help="LCM event log file or directory/ "
+        "(default: scenario hardware.log_path, else hardware_logs/)",
+    )
+    parser.add_argument("--preflight-timeout", type=float, default=10.0, help="seconds")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import logging
+
+    from drake_dock.cli import UserError
+    from drake_dock.hardware.runner import run_hardware
+    from drake_dock.scenario import load_scenario
+
+    if args.duration <= 0:
+        raise UserError(f"--duration must be positive, got {args.duration}")
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    scenario = load_scenario(args.scenario)
+    if args.lcm_url:
+        scenario.lcm.url = args.lcm_url
+    if args.mavlink_url:
+        scenario.io = "mavlink"
+        scenario.hardware.mavlink.url = args.mavlink_url
+    if scenario.io not in ("lcm", "mavlink"):
+        raise UserError(f"scenario io is {scenario.io!r}; hardware needs lcm or mavlink")
+    scenario.hardware.log_path = args.log or scenario.hardware.log_path or "hardware_logs/"
+    summary = run_hardware(
+        scenario,
+        duration_s=args.duration,
+        controller=args.controller,
+        preflight_timeout_s=args.preflight_timeout,
+    )
+    print(json.dumps(summary, default=str))
+    return 0 if summary["stopped_by"] in ("duration", "ctrl_c") else 1

@@ -1,0 +1,501 @@
+"""LCM I/O of the hardware variant: safe decoders, message builders and the LeafSystems around
+Drake's ``LcmSubscriberSystem`` / ``LcmPublisherSystem`` / ``LcmImageArrayToImages``.
+
+Malformed, truncated or implausible messages must never stop the loop. Drake's own C++ decoder
+aborts the process on a truncated ``lcmt_image_array`` (a DRAKE_DEMAND), so every inbound message
+first goes through a Python check here (:class:`SafeLcmSerializer`,
+:class:`SafeImageArraySerializer`, both Drake ``SerializerInterface`` s); a bad one is counted,
+logged and dropped, and the subscriber keeps its previous value. Outbound messages go through
+:class:`LoggingLcmSerializer`, which also writes them to the run's event log.
+
+Times: receive stamps are ``time.monotonic()`` [s] (ages are differences of it); message
+timestamps are wall-clock microseconds of the sender.
+"""
+
+import logging
+import math
+import time
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+from drake import lcmt_header, lcmt_image, lcmt_image_array
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.lcm import SerializerInterface, _Serializer_
+
+from drake_dock.hardware.event_log import wall_time_us
+from drake_dock.hardware.frames import planar_state_from_odometry
+from drake_dock.hardware.lcmtypes.drake_dock_lcm import odometry_t, status_t, thrust_command_t
+
+_log = logging.getLogger(__name__)
+
+_COLOR_FORMATS = {
+    lcmt_image.PIXEL_FORMAT_RGB: 3,
+    lcmt_image.PIXEL_FORMAT_BGR: 3,
+    lcmt_image.PIXEL_FORMAT_RGBA: 4,
+    lcmt_image.PIXEL_FORMAT_BGRA: 4,
+}
+_DEPTH_CHANNEL_BYTES = {lcmt_image.CHANNEL_TYPE_FLOAT32: 4, lcmt_image.CHANNEL_TYPE_UINT16: 2}
+_MAX_IMAGE_SIDE = 8192
+
+
+class MalformedMessage(ValueError):
+    """An inbound message that cannot be used; the text says why."""
+
+
+@dataclass
+class MessageStats:
+    """Bookkeeping of one inbound channel."""
+
+    channel: str
+    # Messages handed to the decoder (the subscriber keeps only the newest per simulator step).
+    decoded: int = 0
+    accepted: int = 0
+    malformed: int = 0
+    # time.monotonic() of the newest accepted / malformed message [s].
+    last_accept_time: float = -math.inf
+    last_malformed_time: float = -math.inf
+    last_error: str = ""
+
+    def age(self, now: float | None = None) -> float:
+        """Age of the newest accepted message [s] (inf before the first)."""
+        now = time.monotonic() if now is None else now
+        return now - self.last_accept_time
+
+
+@dataclass(frozen=True)
+class ReceivedMessage:
+    """A decoded, validated message with its receive stamp (value of a subscriber's output)."""
+
+    message: object
+    # time.monotonic() at receipt [s].
+    receive_time: float
+    # Number of accepted messages on the channel so far, this one included.
+    count: int
+
+
+def validate_odometry(message: odometry_t) -> None:
+    """Raise MalformedMessage unless every field is finite and the quaternion is unit (5 %)."""
+    values = [
+        *message.position_m,
+        *message.orientation_wxyz,
+        *message.linear_velocity_m_s,
+        *message.angular_velocity_rad_s,
+    ]
+    if not all(math.isfinite(v) for v in values):
+        raise MalformedMessage("odometry has non-finite fields")
+    norm = math.sqrt(sum(q * q for q in message.orientation_wxyz))
+    if abs(norm - 1.0) > 0.05:
+        raise MalformedMessage(f"odometry quaternion has norm {norm:.3f}")
+
+
+def validate_thrust_command(message: thrust_command_t) -> None:
+    if not all(math.isfinite(v) for v in message.u):
+        raise MalformedMessage("thrust command has non-finite entries")
+
+
+def _check_image(image: lcmt_image, bytes_per_pixel: int, what: str) -> None:
+    if not (0 < image.width <= _MAX_IMAGE_SIDE and 0 < image.height <= _MAX_IMAGE_SIDE):
+        raise MalformedMessage(f"{what} image has size {image.width}x{image.height}")
+    if image.bigendian:
+        raise MalformedMessage(f"{what} image is big-endian")
+    if image.row_stride < image.width * bytes_per_pixel:
+        raise MalformedMessage(f"{what} image row_stride {image.row_stride} too small")
+    expected = image.row_stride * image.height
+    if image.size != len(image.data):
+        raise MalformedMessage(f"{what} image size field {image.size} != {len(image.data)} bytes")
+    if image.compression_method == lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED:
+        raw_size = len(image.data)
+    elif image.compression_method == lcmt_image.COMPRESSION_METHOD_ZLIB:
+        try:
+            raw_size = len(zlib.decompress(image.data, bufsize=expected))
+        except zlib.error as error:
+            raise MalformedMessage(f"{what} image: zlib data corrupt ({error})") from None
+    else:
+        raise MalformedMessage(
+            f"{what} image compression {image.compression_method} not supported (raw or zlib)"
+        )
+    if raw_size != expected:
+        raise MalformedMessage(f"{what} image holds {raw_size} bytes, expected {expected}")
+
+
+def validate_image_array(message: lcmt_image_array, encoded_size: int | None = None) -> None:
+    """Raise MalformedMessage unless the array holds one usable colour and one depth image of the
+    same size (raw or zlib) that Drake's LcmImageArrayToImages can convert without failing."""
+    if message.num_images != len(message.images):
+        raise MalformedMessage("image array num_images does not match its images")
+    if encoded_size is not None and len(message.encode()) != encoded_size:
+        raise MalformedMessage("image array has trailing bytes")
+    colors = [im for im in message.images if im.pixel_format in _COLOR_FORMATS]
+    depths = [im for im in message.images if im.pixel_format == lcmt_image.PIXEL_FORMAT_DEPTH]
+    if len(colors) != 1 or len(depths) != 1:
+        raise MalformedMessage(
+            f"image array needs one colour and one depth image, has {len(colors)} and {len(depths)}"
+        )
+    color, depth = colors[0], depths[0]
+    if color.channel_type != lcmt_image.CHANNEL_TYPE_UINT8:
+        raise MalformedMessage("colour image must be 8-bit")
+    if depth.channel_type not in _DEPTH_CHANNEL_BYTES:
+        raise MalformedMessage("depth image must be float32 [m] or uint16 [mm]")
+    _check_image(color, _COLOR_FORMATS[color.pixel_format], "colour")
+    _check_image(depth, _DEPTH_CHANNEL_BYTES[depth.channel_type], "depth")
+    if (color.width, color.height) != (depth.width, depth.height):
+        raise MalformedMessage("colour and depth images differ in size")
+
+
+class _ChannelBook:
+    """Shared accounting of the safe decoders: stats, warnings (rate-limited), gate."""
+
+    def __init__(self, channel: str, on_malformed=None):
+        self.stats = MessageStats(channel)
+        self._on_malformed = on_malformed
+        self._last_warning = -math.inf
+
+    def malformed(self, error: Exception) -> None:
+        now = time.monotonic()
+        self.stats.malformed += 1
+        self.stats.last_malformed_time = now
+        self.stats.last_error = str(error)
+        if now - self._last_warning > 1.0:
+            _log.warning(
+                "%s: dropped malformed message (%d so far): %s",
+                self.stats.channel,
+                self.stats.malformed,
+                error,
+            )
+            self._last_warning = now
+        if self._on_malformed is not None:
+            self._on_malformed(now)
+
+
+class SafeLcmSerializer(SerializerInterface):
+    """Serializer of a Python LCM type whose Deserialize validates and never raises.
+
+    The abstract value is a :class:`ReceivedMessage`; a malformed message leaves it unchanged.
+    """
+
+    def __init__(self, lcm_type, channel: str, validate=None, on_malformed=None):
+        SerializerInterface.__init__(self)
+        self._type = lcm_type
+        self._validate = validate
+        self.book = _ChannelBook(channel, on_malformed)
+
+    @property
+    def stats(self) -> MessageStats:
+        return self.book.stats
+
+    def CreateDefaultValue(self):
+        return AbstractValue.Make(ReceivedMessage(None, -math.inf, 0))
+
+    def Deserialize(self, message_bytes, abstract_value):
+        stats = self.book.stats
+        stats.decoded += 1
+        try:
+            message = self._type.decode(bytes(message_bytes))
+            if self._validate is not None:
+                self._validate(message)
+        except Exception as error:  # noqa: BLE001 - struct.error, ValueError, MalformedMessage
+            self.book.malformed(error)
+            return
+        now = time.monotonic()
+        stats.accepted += 1
+        stats.last_accept_time = now
+        abstract_value.set_value(ReceivedMessage(message, now, stats.accepted))
+
+    def Serialize(self, abstract_value):
+        return abstract_value.get_value().message.encode()
+
+
+class SafeImageArraySerializer(SerializerInterface):
+    """Serializer of Drake's C++ ``lcmt_image_array`` (for ``LcmImageArrayToImages``) that checks
+    every message in Python first; a malformed one is counted and dropped."""
+
+    def __init__(self, channel: str, on_malformed=None):
+        SerializerInterface.__init__(self)
+        self._cpp = _Serializer_[lcmt_image_array]()
+        self.book = _ChannelBook(channel, on_malformed)
+        # Sender's header.utime of the newest accepted frame [us].
+        self.last_header_utime = -1
+
+    @property
+    def stats(self) -> MessageStats:
+        return self.book.stats
+
+    def CreateDefaultValue(self):
+        return self._cpp.CreateDefaultValue()
+
+    def Deserialize(self, message_bytes, abstract_value):
+        stats = self.book.stats
+        stats.decoded += 1
+        data = bytes(message_bytes)
+        try:
+            message = lcmt_image_array.decode(data)
+            validate_image_array(message, encoded_size=len(data))
+            self._cpp.Deserialize(data, abstract_value)
+        except Exception as error:  # noqa: BLE001
+            self.book.malformed(error)
+            return
+        stats.accepted += 1
+        stats.last_accept_time = time.monotonic()
+        self.last_header_utime = int(message.header.utime)
+
+    def Serialize(self, abstract_value):
+        return self._cpp.Serialize(abstract_value)
+
+
+class LoggingLcmSerializer(SerializerInterface):
+    """Serializer of a Python LCM type for a publisher; each published message is also written
+    to the event log and handed to ``on_publish(message)``."""
+
+    def __init__(self, lcm_type, channel: str, log, on_publish=None):
+        SerializerInterface.__init__(self)
+        self._type = lcm_type
+        self._channel = channel
+        self._log = log
+        self._on_publish = on_publish
+        self.published = 0
+
+    def CreateDefaultValue(self):
+        return AbstractValue.Make(self._type())
+
+    def Deserialize(self, message_bytes, abstract_value):
+        abstract_value.set_value(self._type.decode(bytes(message_bytes)))
+
+    def Serialize(self, abstract_value):
+        message = abstract_value.get_value()
+        data = message.encode()
+        self.published += 1
+        self._log.write(self._channel, data)
+        if self._on_publish is not None:
+            self._on_publish(message)
+        return data
+
+
+# ----------------------------------------------------------------------------------------------
+# Message builders (the emulator and tests use them too).
+
+
+def make_odometry_message(x6, sequence: int, timestamp_us: int | None = None) -> odometry_t:
+    """odometry_t of a planar state x6 = [x, y, yaw, vx, vy, omega] (ENU map, FLU body)."""
+    x, y, yaw, vx, vy, omega = (float(v) for v in x6)
+    message = odometry_t()
+    message.timestamp_us = wall_time_us() if timestamp_us is None else timestamp_us
+    message.sequence = sequence
+    message.position_m = [x, y, 0.0]
+    message.orientation_wxyz = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    message.linear_velocity_m_s = [vx, vy, 0.0]
+    message.angular_velocity_rad_s = [0.0, 0.0, omega]
+    return message
+
+
+def planar_state_from_odometry_message(message: odometry_t) -> np.ndarray:
+    return planar_state_from_odometry(
+        message.position_m,
+        message.orientation_wxyz,
+        message.linear_velocity_m_s,
+        message.angular_velocity_rad_s,
+    )
+
+
+def make_image_array(
+    color_rgb: np.ndarray, depth_m: np.ndarray, utime: int | None = None, compress: bool = False
+) -> lcmt_image_array:
+    """lcmt_image_array of an (H, W, 3|4) uint8 colour image and an (H, W) float32 depth image
+    [m], as Drake's ImageToLcmImageArrayT lays it out (colour first, then depth)."""
+    color = np.ascontiguousarray(color_rgb, dtype=np.uint8)
+    depth = np.ascontiguousarray(np.asarray(depth_m, dtype=np.float32).reshape(color.shape[:2]))
+    utime = wall_time_us() if utime is None else utime
+    formats = {3: lcmt_image.PIXEL_FORMAT_RGB, 4: lcmt_image.PIXEL_FORMAT_RGBA}
+    images = []
+    for array, pixel_format, channel_type, name in (
+        (color, formats[color.shape[2]], lcmt_image.CHANNEL_TYPE_UINT8, "color"),
+        (depth, lcmt_image.PIXEL_FORMAT_DEPTH, lcmt_image.CHANNEL_TYPE_FLOAT32, "depth"),
+    ):
+        image = lcmt_image()
+        image.header = lcmt_header()
+        image.header.utime = utime
+        image.header.frame_name = name
+        image.width, image.height = array.shape[1], array.shape[0]
+        image.row_stride = array.strides[0]
+        image.bigendian = False
+        image.pixel_format = pixel_format
+        image.channel_type = channel_type
+        data = array.tobytes()
+        if compress:
+            data = zlib.compress(data, 1)
+            image.compression_method = lcmt_image.COMPRESSION_METHOD_ZLIB
+        else:
+            image.compression_method = lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED
+        image.data = data
+        image.size = len(data)
+        images.append(image)
+    message = lcmt_image_array()
+    message.header = lcmt_header()
+    message.header.utime = utime
+    message.header.frame_name = "camera_optical"
+    message.images = images
+    message.num_images = len(images)
+    return message
+
+
+# ----------------------------------------------------------------------------------------------
+# LeafSystems.
+
+
+class OdometryToRobotState(LeafSystem):
+    """The planar state of the newest accepted odometry message.
+
+    .. pydrake_system::
+
+        name: OdometryToRobotState
+        input_ports:
+        - odometry (ReceivedMessage of odometry_t)
+        output_ports:
+        - robot_state (6: x, y, yaw, vx, vy, omega; map ENU)
+
+    Before the first message the state is zero (and data_age says it is infinitely old).
+    """
+
+    def __init__(self):
+        super().__init__()
+        self._odometry = self.DeclareAbstractInputPort(
+            "odometry", AbstractValue.Make(ReceivedMessage(None, -math.inf, 0))
+        )
+        self.DeclareVectorOutputPort("robot_state", 6, self._calc_state)
+
+    def _calc_state(self, context, output):
+        received = self._odometry.Eval(context)
+        if received.message is None:
+            output.SetFromVector(np.zeros(6))
+        else:
+            output.SetFromVector(planar_state_from_odometry_message(received.message))
+
+
+class DataAgeMonitor(LeafSystem):
+    """Wall-clock age of the newest odometry and camera data.
+
+    .. pydrake_system::
+
+        name: DataAgeMonitor
+        output_ports:
+        - data_age (2: odometry age, camera age [s]; inf before the first sample)
+
+    ``odometry_stamp`` and ``camera_stamp`` are callables returning the ``time.monotonic()`` of
+    the newest accepted sample. The output depends on time, so it is recomputed every step.
+    """
+
+    def __init__(self, odometry_stamp, camera_stamp):
+        super().__init__()
+        self._stamps = (odometry_stamp, camera_stamp)
+        self.DeclareVectorOutputPort(
+            "data_age", 2, self._calc_age, prerequisites_of_calc={self.time_ticket()}
+        )
+
+    def _calc_age(self, context, output):
+        now = time.monotonic()
+        output.SetFromVector([now - stamp() for stamp in self._stamps])
+
+
+class ThrustCommandEncoder(LeafSystem):
+    """The controller's u through the :class:`~drake_dock.hardware.safety.CommandGate`, as a
+    ``thrust_command_t`` for an LcmPublisherSystem.
+
+    .. pydrake_system::
+
+        name: ThrustCommandEncoder
+        input_ports:
+        - thrust_command (4)
+        - data_age (2)
+        - odometry (ReceivedMessage of odometry_t)
+        output_ports:
+        - message (thrust_command_t)
+        - safe_command (4)
+
+    The message echoes the sequence number and timestamp of the newest odometry (latency).
+    """
+
+    def __init__(self, gate):
+        super().__init__()
+        self._gate = gate
+        self._command = self.DeclareVectorInputPort("thrust_command", 4)
+        self._age = self.DeclareVectorInputPort("data_age", 2)
+        self._odometry = self.DeclareAbstractInputPort(
+            "odometry", AbstractValue.Make(ReceivedMessage(None, -math.inf, 0))
+        )
+        self.DeclareAbstractOutputPort(
+            "message", lambda: AbstractValue.Make(thrust_command_t()), self._calc_message
+        )
+        self.DeclareVectorOutputPort("safe_command", 4, self._calc_safe_command)
+
+    def decision(self, context):
+        age = self._age.Eval(context)
+        return self._gate.decide(self._command.Eval(context), age[0], age[1])
+
+    def _calc_safe_command(self, context, output):
+        output.SetFromVector(self.decision(context).u)
+
+    def _calc_message(self, context, output):
+        decision = self.decision(context)
+        received = self._odometry.Eval(context)
+        message = thrust_command_t()
+        message.timestamp_us = wall_time_us()
+        if received.message is None:
+            message.odometry_sequence = -1
+            message.odometry_timestamp_us = -1
+        else:
+            message.odometry_sequence = int(received.message.sequence)
+            message.odometry_timestamp_us = int(received.message.timestamp_us)
+        message.u = [float(v) for v in decision.u]
+        message.zeroed = decision.zeroed
+        message.reason = decision.reason
+        output.set_value(message)
+
+
+class StatusEncoder(LeafSystem):
+    """Status of the run as ``status_t`` (phase, weights, abort reason, data ages).
+
+    .. pydrake_system::
+
+        name: StatusEncoder
+        input_ports:
+        - data_age (2)
+        - phase (str, optional)
+        - weights (2: w_p, w_s; optional)
+        - abort_reason (str, optional)
+        output_ports:
+        - message (status_t)
+
+    Unconnected optional inputs read as "" / NaN; the gate's current zeroing reason stands in
+    for an unconnected abort_reason.
+    """
+
+    def __init__(self, gate, malformed_count):
+        super().__init__()
+        self._gate = gate
+        self._malformed_count = malformed_count
+        self._age = self.DeclareVectorInputPort("data_age", 2)
+        self._phase = self.DeclareAbstractInputPort("phase", AbstractValue.Make(""))
+        self._weights = self.DeclareVectorInputPort("weights", 2)
+        self._abort = self.DeclareAbstractInputPort("abort_reason", AbstractValue.Make(""))
+        self.DeclareAbstractOutputPort(
+            "message", lambda: AbstractValue.Make(status_t()), self._calc_message
+        )
+
+    def _calc_message(self, context, output):
+        message = status_t()
+        message.timestamp_us = wall_time_us()
+        message.phase = self._phase.Eval(context) if self._phase.HasValue(context) else ""
+        if self._weights.HasValue(context):
+            weights = self._weights.Eval(context)
+            message.weight_pbvs, message.weight_ibvs = float(weights[0]), float(weights[1])
+        else:
+            message.weight_pbvs = message.weight_ibvs = math.nan
+        if self._abort.HasValue(context):
+            message.abort_reason = self._abort.Eval(context)
+        else:
+            message.abort_reason = self._gate.current_reason or ""
+        age = self._age.Eval(context)
+        message.odometry_age_s, message.camera_age_s = float(age[0]), float(age[1])
+        message.malformed_messages = int(self._malformed_count())
+        output.set_value(message)

@@ -1,0 +1,169 @@
+"""The hardware run: diagram, preflight check, wall-clock pacing, status line, clean stop.
+
+Used by ``drake-dock hardware``. The controller is the autonomy side
+(:func:`drake_dock.autonomy.add_autonomy`, when the package has it) or a stand-in
+(:class:`~drake_dock.hardware.standin_controller.StandInController`: ``hold`` or ``zero``) behind
+the same ports.
+
+Sequence: build -> simulate disarmed (the gate sends zero, reason ``not_armed``) until the
+preflight check passes (odometry fresh, camera fresh, and, with the autonomy side, station
+acquired and solver warm) -> arm -> run paced to wall clock, one status line per second -> on the
+end, a failure or Ctrl-C: disarm, send zero commands, close the log.
+"""
+
+import logging
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_dock.hardware.hardware_io import add_hardware_io, configure_hardware_simulator
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass
+class HardwareDiagram:
+    diagram: object
+    ports: object  # HardwareRobotIoPorts
+    controller: str
+    systems: dict = field(default_factory=dict)
+
+    @property
+    def io(self):
+        return self.ports.hardware
+
+
+def build_hardware_diagram(scenario, controller: str = "auto", drake_lcm=None) -> HardwareDiagram:
+    """Hardware robot side + controller (``auto``: autonomy if available, else ``hold``)."""
+    builder = DiagramBuilder()
+    ports = add_hardware_io(builder, scenario, drake_lcm=drake_lcm)
+    systems: dict = {}
+    if controller in ("auto", "autonomy"):
+        try:
+            from drake_dock.autonomy import add_autonomy
+        except ImportError:
+            if controller == "autonomy":
+                raise
+            controller = "hold"
+        else:
+            controller = "autonomy"
+            add_autonomy(builder, scenario, ports, systems, {}, None)
+    if controller in ("hold", "zero"):
+        from drake_dock.hardware.standin_controller import StandInController
+
+        stand_in = builder.AddSystem(
+            StandInController(
+                scenario.vehicle, controller, max_age_s=scenario.hardware.safety.max_odometry_age_s
+            )
+        )
+        stand_in.set_name(f"stand_in_{controller}")
+        builder.Connect(ports.robot_state, stand_in.GetInputPort("robot_state"))
+        builder.Connect(ports.data_age, stand_in.GetInputPort("data_age"))
+        builder.Connect(stand_in.GetOutputPort("thrust_command"), ports.thrust_command)
+        systems["controller"] = stand_in
+    diagram = builder.Build()
+    diagram.set_name(f"drake_dock_hardware_{scenario.io}")
+    return HardwareDiagram(diagram, ports, controller, systems)
+
+
+def preflight(hardware: HardwareDiagram) -> dict[str, bool | None]:
+    """The checks before any thrust; None = not applicable to this controller."""
+    io = hardware.io
+    safety = io.gate.safety
+    odometry_age, camera_age = io.data_age()
+    checks: dict[str, bool | None] = {
+        "odometry_fresh": odometry_age <= safety.max_odometry_age_s,
+        "camera_fresh": camera_age <= safety.max_camera_age_s or not safety.require_camera,
+        "station_acquired": None,
+        "solver_warm": None,
+    }
+    if io.mavlink is not None:
+        checks["link_up"] = io.mavlink.bridge.link_ok()
+    return checks
+
+
+def status_line(hardware: HardwareDiagram, t: float) -> str:
+    io = hardware.io
+    odometry_age, camera_age = io.data_age()
+    gate = io.gate
+    phase = "ARMED" if gate.armed else "STANDBY"
+    if gate.current_reason and gate.armed:
+        phase = f"ZERO({gate.current_reason})"
+    return (
+        f"t={t:7.1f}s  phase={phase:<24} pose_age={_ms(odometry_age)}  "
+        f"camera_age={_ms(camera_age)}  features_valid=n/a  solve=n/a  "
+        f"malformed={io.malformed_count()}  cmds={gate.sent_count} zeroed={gate.zeroed_count}"
+    )
+
+
+def _ms(age: float) -> str:
+    return "  never" if not math.isfinite(age) else f"{1e3 * age:5.0f}ms"
+
+
+def run_hardware(
+    scenario,
+    *,
+    duration_s: float,
+    controller: str = "auto",
+    preflight_timeout_s: float = 10.0,
+    out=sys.stdout,
+    drake_lcm=None,
+) -> dict:
+    """Run a hardware session; returns a summary dict (also on Ctrl-C)."""
+    hardware = build_hardware_diagram(scenario, controller, drake_lcm)
+    io = hardware.io
+    io.gate.disarm()
+    simulator = Simulator(hardware.diagram)
+    configure_hardware_simulator(simulator)
+    simulator.Initialize()
+    summary = {
+        "controller": hardware.controller,
+        "preflight": None,
+        "armed": False,
+        "stopped_by": "duration",
+        "log": str(io.log.path) if io.log.path else None,
+    }
+    context = simulator.get_context()
+    next_status = 0.0
+    try:
+        start = time.monotonic()
+        checks = preflight(hardware)
+        while time.monotonic() - start < preflight_timeout_s:
+            simulator.AdvanceTo(context.get_time() + 0.1)
+            checks = preflight(hardware)
+            if all(v is not False for v in checks.values()):
+                break
+        summary["preflight"] = checks
+        print("preflight: " + ", ".join(f"{k}={_check(v)}" for k, v in checks.items()), file=out)
+        if any(v is False for v in checks.values()):
+            summary["stopped_by"] = "preflight_failed"
+            return summary
+        io.gate.arm()
+        summary["armed"] = True
+        t_armed = context.get_time()
+        while context.get_time() - t_armed < duration_s:
+            simulator.AdvanceTo(min(context.get_time() + 0.1, t_armed + duration_s))
+            if context.get_time() >= next_status:
+                next_status = context.get_time() + 1.0
+                print(status_line(hardware, context.get_time()), file=out, flush=True)
+    except KeyboardInterrupt:
+        summary["stopped_by"] = "ctrl_c"
+    finally:
+        io.send_zero()
+        summary.update(
+            commands_sent=io.gate.sent_count,
+            commands_zeroed=io.gate.zeroed_count,
+            malformed=io.malformed_count(),
+            zero_events=[reason for _, reason in io.gate.events],
+        )
+        io.close()
+        print(f"stopped ({summary['stopped_by']}): zero thrust sent", file=out)
+    return summary
+
+
+def _check(value) -> str:
+    return "n/a" if value is None else ("ok" if value else "FAIL")
