@@ -9,6 +9,8 @@ COMMAND_MODULES = [
     "view",
     "bench",
     "demo",
+    "dock",
+    "campaign",
     "hardware",
     "emulate",
     "replay",

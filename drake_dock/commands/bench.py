@@ -8,7 +8,9 @@ HELP = "Time each stage (render, noise, preprocess, goicp, gicp, blobs, schedule
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default=None, help="scenario YAML (default diagrams/sim.yaml)")
+    parser.add_argument(
+        "--scenario", default=None, help="scenario YAML (default diagrams/sim.yaml)"
+    )
     parser.add_argument("--out", default="out/bench", help="output folder (default out/bench)")
     parser.add_argument("--repeats", type=int, default=30, help="timed runs per stage")
 
@@ -29,8 +31,10 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "bench.json", report)
     width = max(len(name) for name in report["stages"])
     for name, figures in report["stages"].items():
-        print(f"{name:<{width}}  median {figures['median_ms']:8.2f} ms   p95 "
-              f"{figures['p95_ms']:8.2f} ms   n={figures['n']}")
+        print(
+            f"{name:<{width}}  median {figures['median_ms']:8.2f} ms   p95 "
+            f"{figures['p95_ms']:8.2f} ms   n={figures['n']}"
+        )
     print(f"real-time factor: {report['real_time_factor']}")
     print(out / "bench.json")
     return 0

@@ -1,0 +1,239 @@
+"""Monte Carlo campaigns: randomised episodes in worker processes or as Ray tasks.
+
+Episode i runs with seed ``base_seed + i``: the start pose (from ``randomize``) and the sensor noise
+follow from that seed alone, so the same campaign gives the same rows whatever runs it (process
+pool, Ray, serial) — provided the controller's wall-clock over-time fallback never triggers
+(``control.max_solve_time_s``), the one place where machine load can change an episode.
+A crashed episode is a row with ``success = False`` and its error, never lost; an existing
+``episodes.csv`` is resumed (finished episodes are not run again).
+"""
+
+import csv
+import json
+import math
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from drake_dock.metrics import METRIC_KEYS
+
+ROW_KEYS = (
+    "episode",
+    "seed",
+    "mode",
+    "start_x",
+    "start_y",
+    "start_yaw_deg",
+    "redraws",
+    *METRIC_KEYS,
+    "error",
+)
+
+
+def run_one_episode(scenario_yaml: str, episode: int, base_seed: int, mode: str | None) -> dict:
+    """Run episode ``episode`` of a campaign (in any process); returns its CSV row as a dict."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    from drake_dock.episode import prepare_scenario, run_episode
+    from drake_dock.scenario import Scenario
+
+    seed = base_seed + episode
+    row = {key: None for key in ROW_KEYS}
+    row.update(episode=episode, seed=seed, mode=mode)
+    try:
+        base = yaml_load_typed(schema=Scenario, data=scenario_yaml)
+        scenario, redraws = prepare_scenario(base, mode=mode, seed=seed)
+        row.update(
+            mode=scenario.weighting.mode,
+            start_x=scenario.robot_initial_pose.x,
+            start_y=scenario.robot_initial_pose.y,
+            start_yaw_deg=scenario.robot_initial_pose.yaw_deg,
+            redraws=redraws,
+        )
+        metrics = run_episode(scenario, plots=False).metrics
+        row.update({key: metrics.get(key) for key in METRIC_KEYS})
+    except Exception as error:  # an episode that crashes is a recorded failure, not a lost row
+        row.update(
+            success=False,
+            abort_reason="crashed",
+            error=f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3)!r}",
+        )
+    return row
+
+
+def read_rows(path: Path) -> list[dict]:
+    """Rows of an existing episodes.csv (values parsed back from text)."""
+    if not path.is_file():
+        return []
+    with path.open(newline="") as handle:
+        return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+
+
+def _parse(text: str):
+    if text in ("", "None"):
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return int(value) if value.is_integer() and "." not in text and "e" not in text else value
+
+
+def write_rows(path: Path, rows: Iterable[dict]) -> None:
+    rows = sorted(rows, key=lambda r: int(r["episode"]))
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=ROW_KEYS, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow(row)
+
+
+def summarise(rows: list[dict]) -> dict:
+    """summary.json: episodes, success_rate, and the median of each numeric metric."""
+    summary = {
+        "episodes": len(rows),
+        "success_rate": float(np.mean([bool(r["success"]) for r in rows])) if rows else 0.0,
+    }
+    for key in METRIC_KEYS:
+        if key in ("success", "abort_reason"):
+            continue
+        values = [
+            float(r[key])
+            for r in rows
+            if isinstance(r.get(key), int | float)
+            and not isinstance(r.get(key), bool)
+            and math.isfinite(float(r[key]))
+        ]
+        summary[key] = float(np.median(values)) if values else None
+    reasons: dict[str, int] = {}
+    for r in rows:
+        if not r["success"]:
+            reason = str(r.get("abort_reason") or "unknown").split(":")[0]
+            reasons[reason] = reasons.get(reason, 0) + 1
+    summary["failure_reasons"] = reasons
+    return summary
+
+
+def run_campaign(
+    scenario_yaml: str,
+    *,
+    episodes: int,
+    out: Path,
+    base_seed: int = 0,
+    mode: str | None = None,
+    workers: int = 2,
+    ray_address: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Run (or resume) a campaign; writes episodes.csv, summary.json and plots; returns summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "episodes.csv"
+    done = {int(r["episode"]): r for r in read_rows(csv_path) if r.get("episode") is not None}
+    todo = [i for i in range(episodes) if i not in done]
+    rows = dict(done)
+
+    def record(row: dict) -> None:
+        rows[int(row["episode"])] = row
+        write_rows(csv_path, rows.values())  # after every episode: nothing is lost on a crash
+        if progress:
+            progress(len(rows), episodes)
+
+    if ray_address is not None:
+        _run_with_ray(scenario_yaml, todo, base_seed, mode, workers, ray_address, record)
+    elif workers <= 1:
+        for i in todo:
+            record(run_one_episode(scenario_yaml, i, base_seed, mode))
+    else:
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [
+                pool.submit(run_one_episode, scenario_yaml, i, base_seed, mode) for i in todo
+            ]
+            for future in as_completed(futures):
+                record(future.result())
+
+    final_rows = [rows[i] for i in sorted(rows) if i < episodes]
+    summary = summarise(final_rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    plot_campaign(final_rows, out)
+    return summary
+
+
+def _run_with_ray(scenario_yaml, todo, base_seed, mode, workers, address, record) -> None:
+    try:
+        import ray
+    except ImportError as error:
+        raise RuntimeError(
+            "--ray-address needs the 'distributed' extra (pip install ray)"
+        ) from error
+    started_here = False
+    if not ray.is_initialized():
+        if address == "local":
+            ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+        started_here = True
+    try:
+        remote = ray.remote(num_cpus=1)(run_one_episode)
+        pending = [remote.remote(scenario_yaml, i, base_seed, mode) for i in todo]
+        while pending:
+            finished, pending = ray.wait(pending, num_returns=1)
+            for ref in finished:
+                record(ray.get(ref))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def plot_campaign(rows: list[dict], out: Path) -> None:
+    """Success map over start poses, and duration / error histograms."""
+    if not rows:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    ok = [r for r in rows if r["success"] and r.get("start_x") is not None]
+    bad = [r for r in rows if not r["success"] and r.get("start_x") is not None]
+    ax = axes[0]
+    for group, style, label in ((ok, "go", "docked"), (bad, "rx", "failed")):
+        if group:
+            ax.plot(
+                [r["start_x"] for r in group], [r["start_y"] for r in group], style, label=label
+            )
+            for r in group:
+                yaw = np.radians(r["start_yaw_deg"])
+                ax.arrow(
+                    r["start_x"],
+                    r["start_y"],
+                    -0.08 * np.cos(yaw),
+                    -0.08 * np.sin(yaw),
+                    head_width=0.02,
+                    color=style[0],
+                    alpha=0.5,
+                )
+    ax.set(
+        xlabel="start x [m]",
+        ylabel="start y [m]",
+        title=f"Success map ({len(ok)}/{len(rows)}; arrows: camera direction)",
+    )
+    ax.set_aspect("equal")
+    ax.legend()
+    durations = [r["docking_duration_s"] for r in ok if r.get("docking_duration_s") is not None]
+    axes[1].hist(durations, bins=15, color="tab:blue")
+    axes[1].set(xlabel="docking duration [s]", ylabel="episodes", title="Docking duration")
+    errors = [r["sse_features_px"] for r in ok if r.get("sse_features_px") is not None]
+    axes[2].hist(errors, bins=15, color="tab:orange")
+    axes[2].set(xlabel="steady-state feature error [px]", ylabel="episodes", title="Feature SSE")
+    fig.tight_layout()
+    fig.savefig(out / "campaign.png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,59 @@
+"""``drake-dock campaign``: randomised episodes in parallel -> episodes.csv, summary.json, plots."""
+
+import argparse
+from pathlib import Path
+
+NAME = "campaign"
+HELP = "Run N randomised episodes (process pool or Ray); resumable from episodes.csv."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="scenario YAML file")
+    parser.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    parser.add_argument("--mode", choices=("discrete", "ratio", "softmax"), default=None)
+    parser.add_argument("--seed", type=int, default=None, help="base seed (episode i: seed + i)")
+    parser.add_argument("--workers", type=int, default=2, help="parallel workers (default 2)")
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        help="run as Ray tasks: 'local' (in-process cluster), 'auto' or host:port",
+    )
+    parser.add_argument("--out", default="out/campaign", help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pydrake.common.yaml import yaml_dump_typed
+    from tqdm import tqdm
+
+    from drake_dock.campaign import run_campaign
+    from drake_dock.cli import UserError
+    from drake_dock.scenario import load_scenario
+
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.workers < 1:
+        raise UserError(f"--workers must be at least 1, got {args.workers}")
+    scenario = load_scenario(args.scenario)
+    base_seed = scenario.seed if args.seed is None else args.seed
+    with tqdm(total=args.episodes, unit="episode", desc="campaign") as bar:
+
+        def progress(done, total):
+            bar.n = done
+            bar.refresh()
+
+        summary = run_campaign(
+            yaml_dump_typed(scenario),
+            episodes=args.episodes,
+            out=Path(args.out),
+            base_seed=base_seed,
+            mode=args.mode,
+            workers=args.workers,
+            ray_address=args.ray_address,
+            progress=progress,
+        )
+    print(
+        f"success rate {100 * summary['success_rate']:.0f} % over {summary['episodes']} "
+        f"episodes; median docking {summary.get('docking_duration_s')} s"
+    )
+    print(Path(args.out) / "summary.json")
+    return 0

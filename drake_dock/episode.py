@@ -1,0 +1,235 @@
+"""One docking episode: build, simulate with a ground-truth judge, log, measure, plot."""
+
+import copy
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drake_dock.docking_judge import docking_errors
+from drake_dock.metrics import EpisodeLog, compute_metrics
+from drake_dock.scenario import PlanarPose, Scenario, draw_initial_pose
+
+# The station centre (on the fiducial panel) must project this far inside the image at the start.
+FOV_MARGIN_PX = 20
+MAX_START_DRAWS = 1000
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode produced."""
+
+    metrics: dict
+    log: EpisodeLog
+    initial_pose: PlanarPose
+    # Starts redrawn because the station was out of view.
+    redraws: int
+
+
+def station_in_view(scenario: Scenario, pose: PlanarPose) -> bool:
+    """Does the station's panel centre project inside the image (with a margin) from ``pose``?"""
+    from drake_dock.geometry import X_WS_from_planar
+    from drake_dock.perception.features import X_WO_from_robot_pose, project_points
+
+    s = scenario.station_pose
+    X_WS = X_WS_from_planar(s.x, s.y, s.yaw_rad)
+    centre_W = X_WS.multiply(np.array([0.07, 0.0, 0.45]))
+    uv, Z = project_points(
+        centre_W[None, :],
+        X_WO_from_robot_pose((pose.x, pose.y, pose.yaw_rad)),
+        scenario.camera.intrinsics(),
+    )
+    cam = scenario.camera
+    u, v = uv[0]
+    return bool(
+        Z[0] > 0.3
+        and FOV_MARGIN_PX <= u <= cam.width - FOV_MARGIN_PX
+        and FOV_MARGIN_PX <= v <= cam.height - FOV_MARGIN_PX
+    )
+
+
+def choose_initial_pose(scenario: Scenario, rng: np.random.Generator) -> tuple[PlanarPose, int]:
+    """The start pose: fixed, or drawn from ``randomize`` and redrawn while out of view."""
+    r = scenario.randomize
+    if not (r.x or r.y or r.yaw_deg):
+        return copy.deepcopy(scenario.robot_initial_pose), 0
+    for redraws in range(MAX_START_DRAWS):
+        pose = draw_initial_pose(scenario, rng)
+        if station_in_view(scenario, pose):
+            return pose, redraws
+    raise ValueError(
+        f"no start with the station in view after {MAX_START_DRAWS} draws from randomize ranges"
+    )
+
+
+def prepare_scenario(scenario: Scenario, *, mode: str | None = None, seed: int | None = None):
+    """A copy with mode/seed overrides and the start pose chosen; returns (scenario, redraws)."""
+    s = copy.deepcopy(scenario)
+    if mode is not None:
+        s.weighting.mode = mode
+    if seed is not None:
+        s.seed = int(seed)
+    rng = np.random.default_rng([s.seed, 7919])
+    s.robot_initial_pose, redraws = choose_initial_pose(s, rng)
+    return s, redraws
+
+
+def run_episode(
+    scenario: Scenario,
+    *,
+    out: Path | None = None,
+    meshcat=None,
+    progress: bool = False,
+    plots: bool = True,
+) -> EpisodeResult:
+    """Simulate until docked (ground truth), aborted, or ``max_duration_s``; write outputs to out.
+
+    ``scenario`` should come from :func:`prepare_scenario` (start pose already chosen).
+    """
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import EventStatus
+
+    from drake_dock.builder import build_diagram
+    from drake_dock.control.supervisor_logic import Phase
+
+    built = build_diagram(scenario, meshcat=meshcat)
+    simulator = Simulator(built.diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
+    context = simulator.get_mutable_context()
+    plant = built.robot.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    state_port = built.robot.ports.robot_state
+    supervisor = built.systems["supervisor"]
+    phase_port = supervisor.GetOutputPort("phase")
+    s = scenario.station_pose
+    station = (s.x, s.y, s.yaw_rad)
+    outcome = {"docked_time": None, "contact_failure": None, "abort": None}
+
+    def monitor(root_context):
+        x6 = state_port.Eval(plant_context)
+        errors = docking_errors(x6, station)
+        if errors.in_contact:
+            if errors.mated:
+                outcome["docked_time"] = root_context.get_time()
+            else:
+                outcome["contact_failure"] = "contact_misaligned: " + ", ".join(
+                    errors.failed_criteria()
+                )
+            return EventStatus.ReachedTermination(built.diagram, "contact")
+        phase = int(phase_port.Eval(supervisor.GetMyContextFromRoot(root_context))[0])
+        if phase == Phase.ABORT:
+            outcome["abort"] = supervisor.abort_reason_text(
+                supervisor.GetMyContextFromRoot(root_context)
+            )
+            return EventStatus.ReachedTermination(built.diagram, "abort")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    if meshcat is not None:
+        meshcat.StartRecording(set_visualizations_while_recording=False)
+    wall_start = time.perf_counter()
+    simulator.Initialize()
+    _advance(simulator, scenario.max_duration_s, progress)
+    wall = time.perf_counter() - wall_start
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+
+    log = collect_log(built, context)
+    abort_reason = outcome["contact_failure"] or outcome["abort"]
+    metrics = compute_metrics(
+        log,
+        station_xy_yaw=station,
+        K=scenario.camera.intrinsics(),
+        docked_time_s=outcome["docked_time"],
+        abort_reason=abort_reason,
+        goicp_runtime_s=built.systems["pose_estimator"].goicp_runtime_s(context),
+        real_time_factor=context.get_time() / wall if wall > 0 else None,
+        phase_codes={p.name: int(p) for p in Phase},
+    )
+    metrics["mode"] = scenario.weighting.mode
+    metrics["seed"] = scenario.seed
+    metrics["initial_pose"] = {
+        "x": scenario.robot_initial_pose.x,
+        "y": scenario.robot_initial_pose.y,
+        "yaw_deg": scenario.robot_initial_pose.yaw_deg,
+    }
+    if out is not None:
+        from drake_dock.outputs import write_json, write_replay_html
+        from drake_dock.plots import plot_episode
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "metrics.json", metrics)
+        if plots:
+            plot_episode(
+                log,
+                out,
+                station_xy_yaw=station,
+                K=scenario.camera.intrinsics(),
+                phase_names={int(p): p.name for p in Phase},
+                title=f"({scenario.weighting.mode})",
+            )
+        if meshcat is not None:
+            write_replay_html(meshcat, out / "replay.html")
+    return EpisodeResult(metrics, log, scenario.robot_initial_pose, 0)
+
+
+def _advance(simulator, t_end: float, progress: bool) -> None:
+    """AdvanceTo in 0.5 s chunks with a sim-time progress bar; stops at monitor termination."""
+    from tqdm import tqdm
+
+    context = simulator.get_context()
+    with tqdm(
+        total=round(t_end, 1),
+        unit="sim s",
+        desc="dock",
+        disable=not progress,
+        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+    ) as bar:
+        while context.get_time() < t_end - 1e-9:
+            t_before = context.get_time()
+            status = simulator.AdvanceTo(min(t_end, t_before + 0.5))
+            bar.update(context.get_time() - t_before)
+            if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+                break
+
+
+def collect_log(built, context) -> EpisodeLog:
+    """Resample every logger onto the robot-state logger's time base."""
+    loggers = built.loggers
+    base = loggers["robot_state"].FindLog(context)
+    times = base.sample_times()
+
+    def resampled(name: str, size: int) -> np.ndarray:
+        if name not in loggers:
+            return np.zeros((len(times), size))
+        log = loggers[name].FindLog(context)
+        t, data = log.sample_times(), log.data().T
+        if len(t) == 0:
+            return np.zeros((len(times), size))
+        index = np.clip(np.searchsorted(t, times + 1e-9, side="right") - 1, 0, len(t) - 1)
+        return data[index]
+
+    solve_log = loggers["solve_ms"].FindLog(context) if "solve_ms" in loggers else None
+    solve = solve_log.data()[0] if solve_log is not None else np.zeros(0)
+    return EpisodeLog(
+        times=times,
+        robot_state=base.data().T,
+        phase=resampled("phase", 1)[:, 0].astype(int),
+        features_px=resampled("features_px", 8),
+        features_valid=resampled("features_valid", 4),
+        pose_estimate=resampled("pose_estimate", 4),
+        weights=resampled("weights", 2),
+        lyapunov=resampled("lyapunov", 4),
+        thrust=resampled("thrust", 4),
+        solve_ms=solve,
+    )
+
+
+def measure_real_time_factor(scenario: Scenario, duration_s: float = 10.0) -> float:
+    """Simulated seconds per wall-clock second of the full closed loop over ``duration_s``."""
+    s, _ = prepare_scenario(scenario)
+    s.max_duration_s = duration_s
+    result = run_episode(s, plots=False)
+    return float(result.metrics["real_time_factor"])

@@ -1,0 +1,170 @@
+"""Episode metrics of the public contract (DESIGN.md), computed from logged signals.
+
+Steady-state errors are means over the last ``STEADY_STATE_WINDOW_S`` before docking is declared
+(or the episode ends). ``sse_features_px`` is the mean pixel distance of the four fiducials to
+``s_star``, projected from the TRUE robot pose (so detector noise does not enter it);
+``sse_features_detected_px`` is the same for the detector's own measurements, for comparison with
+the thesis, which measured detected features.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from drake_dock.docking_judge import docking_errors
+from drake_dock.geometry import X_WS_from_planar
+from drake_dock.station_geometry import docked_robot_pose_W
+
+STEADY_STATE_WINDOW_S = 2.0
+METRIC_KEYS = (
+    "success",
+    "docking_duration_s",
+    "hybrid_duration_s",
+    "sse_features_px",
+    "sse_position_m",
+    "sse_attitude_deg",
+    "goicp_runtime_s",
+    "pose_error_position_m",
+    "pose_error_attitude_deg",
+    "mpc_solve_ms_median",
+    "mpc_solve_ms_p95",
+    "real_time_factor",
+    "abort_reason",
+)
+
+
+@dataclass
+class EpisodeLog:
+    """Signals of one episode on a common time base (rows = samples)."""
+
+    times: np.ndarray
+    # Ground-truth planar state x6 of the robot.
+    robot_state: np.ndarray
+    # Supervisor phase codes (control.supervisor_logic.Phase).
+    phase: np.ndarray
+    # Detected features (8: u1, v1, ...) [px] and their valid flags (4).
+    features_px: np.ndarray
+    features_valid: np.ndarray
+    # Station pose estimate (x, y, yaw [rad], valid).
+    pose_estimate: np.ndarray
+    # Scheduler weights (w_p, w_s) and Lyapunov values (V_p, V_s, dV_p, dV_s).
+    weights: np.ndarray
+    lyapunov: np.ndarray
+    # Thrust command (4).
+    thrust: np.ndarray
+    # MPC solve times [ms] of every control update.
+    solve_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def phase_start_time(log: EpisodeLog, phase_code: int) -> float | None:
+    """First logged time at which the supervisor was in ``phase_code``."""
+    hits = np.nonzero(log.phase == phase_code)[0]
+    return float(log.times[hits[0]]) if hits.size else None
+
+
+def true_feature_errors_px(log: EpisodeLog, station_xy_yaw, K) -> np.ndarray:
+    """(T, 4) pixel distance of each fiducial (projected from the true pose) to s_star."""
+    from drake_dock.perception.features import desired_features, project_fiducials
+
+    s_star, _ = desired_features(K)
+    X_WS = X_WS_from_planar(*station_xy_yaw)
+    errors = np.empty((len(log.times), 4))
+    for k, x6 in enumerate(log.robot_state):
+        s, _ = project_fiducials(x6[:3], X_WS, K)
+        errors[k] = np.linalg.norm(s - s_star, axis=1)
+    return errors
+
+
+def pose_estimate_errors(log: EpisodeLog, station_xy_yaw) -> tuple[np.ndarray, np.ndarray]:
+    """Position [m] and attitude [deg] error of each valid station-pose estimate sample."""
+    valid = log.pose_estimate[:, 3] > 0.5
+    est = log.pose_estimate[valid]
+    position = np.hypot(est[:, 0] - station_xy_yaw[0], est[:, 1] - station_xy_yaw[1])
+    yaw = np.degrees(
+        np.abs(
+            np.arctan2(np.sin(est[:, 2] - station_xy_yaw[2]), np.cos(est[:, 2] - station_xy_yaw[2]))
+        )
+    )
+    return position, yaw
+
+
+def compute_metrics(
+    log: EpisodeLog,
+    *,
+    station_xy_yaw,
+    K: np.ndarray,
+    docked_time_s: float | None,
+    abort_reason: str | None,
+    goicp_runtime_s: float | None,
+    real_time_factor: float | None,
+    phase_codes: dict[str, int],
+    pose_error_at: RigidTransform | None = None,
+) -> dict:
+    """The contract's metrics.json dictionary (plus a few extra diagnostics)."""
+    success = docked_time_s is not None
+    end_time = docked_time_s if success else float(log.times[-1]) if len(log.times) else 0.0
+    window = (log.times >= end_time - STEADY_STATE_WINDOW_S) & (log.times <= end_time + 1e-9)
+    if not np.any(window) and len(log.times):
+        window[-1] = True
+
+    t_align = phase_start_time(log, phase_codes["ALIGN"])
+    t_dock = phase_start_time(log, phase_codes["DOCK"])
+    docked_pose = docked_robot_pose_W(station_xy_yaw)
+
+    feature_errors = true_feature_errors_px(log, station_xy_yaw, K)
+    detected = log.features_px.reshape(-1, 4, 2)
+    from drake_dock.perception.features import desired_features
+
+    s_star, _ = desired_features(K)
+    detected_errors = np.linalg.norm(detected - s_star, axis=2)
+    valid = log.features_valid > 0.5
+    position_errors = np.hypot(
+        log.robot_state[:, 0] - docked_pose[0], log.robot_state[:, 1] - docked_pose[1]
+    )
+    yaw_errors = np.degrees(
+        np.abs(
+            np.arctan2(
+                np.sin(log.robot_state[:, 2] - docked_pose[2]),
+                np.cos(log.robot_state[:, 2] - docked_pose[2]),
+            )
+        )
+    )
+    pose_position, pose_attitude = pose_estimate_errors(log, station_xy_yaw)
+    final = docking_errors(log.robot_state[-1], station_xy_yaw) if len(log.times) else None
+
+    def mean_or_none(values):
+        values = np.asarray(values, dtype=float)
+        return float(np.mean(values)) if values.size else None
+
+    solve = np.asarray(log.solve_ms, dtype=float)
+    solve = solve[np.isfinite(solve)]
+    metrics = {
+        "success": bool(success),
+        "docking_duration_s": (docked_time_s - t_align)
+        if success and t_align is not None
+        else None,
+        "hybrid_duration_s": (docked_time_s - t_dock) if success and t_dock is not None else None,
+        "sse_features_px": mean_or_none(feature_errors[window]),
+        "sse_features_detected_px": mean_or_none(detected_errors[window][valid[window]]),
+        "sse_position_m": mean_or_none(position_errors[window]),
+        "sse_attitude_deg": mean_or_none(yaw_errors[window]),
+        "goicp_runtime_s": goicp_runtime_s,
+        "pose_error_position_m": mean_or_none(pose_position),
+        "pose_error_attitude_deg": mean_or_none(pose_attitude),
+        "mpc_solve_ms_median": float(np.median(solve)) if solve.size else None,
+        "mpc_solve_ms_p95": float(np.percentile(solve, 95)) if solve.size else None,
+        "real_time_factor": real_time_factor,
+        "abort_reason": None if success else (abort_reason or "timeout"),
+        "align_start_s": t_align,
+        "dock_start_s": t_dock,
+        "episode_duration_s": end_time,
+    }
+    if final is not None:
+        metrics.update(
+            final_lateral_m=final.lateral_m,
+            final_yaw_deg=final.yaw_deg,
+            final_gap_m=final.gap_m,
+            final_closing_speed_m_s=final.closing_speed_m_s,
+        )
+    return metrics

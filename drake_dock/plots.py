@@ -1,0 +1,141 @@
+"""Episode plots matching the thesis's figures (6.2-6.9), plus robot path and thrust."""
+
+from pathlib import Path
+
+import numpy as np
+
+from drake_dock.metrics import EpisodeLog, true_feature_errors_px
+
+FEATURE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _shade_phases(ax, log: EpisodeLog, phase_names: dict[int, str]) -> None:
+    colours = {"ALIGN": "#e8f0ff", "DOCK": "#fff2e0", "DOCKED": "#e6ffe6", "ABORT": "#ffe6e6"}
+    for code, name in phase_names.items():
+        if name not in colours:
+            continue
+        inside = log.phase == code
+        if not np.any(inside):
+            continue
+        t = log.times[inside]
+        ax.axvspan(t[0], t[-1], color=colours[name], zorder=0, label=name)
+
+
+def plot_episode(
+    log: EpisodeLog, out: Path, *, station_xy_yaw, K, phase_names: dict[int, str], title: str = ""
+) -> list[Path]:
+    """Write the episode's PNG plots into ``out``; returns their paths."""
+    plt = _pyplot()
+    from drake_dock.perception.features import desired_features
+    from drake_dock.station_geometry import docked_robot_pose_W
+
+    written = []
+    s_star, _ = desired_features(K)
+
+    # Per-feature error over time (thesis Figs. 6.2-6.4).
+    fig, ax = plt.subplots(figsize=(8, 4))
+    _shade_phases(ax, log, phase_names)
+    errors = true_feature_errors_px(log, station_xy_yaw, K)
+    detected = np.linalg.norm(log.features_px.reshape(-1, 4, 2) - s_star, axis=2)
+    valid = log.features_valid > 0.5
+    for i in range(4):
+        ax.plot(log.times, errors[:, i], color=FEATURE_COLOURS[i], label=f"feature {i + 1}")
+        ax.plot(
+            log.times[valid[:, i]],
+            detected[valid[:, i], i],
+            ".",
+            ms=1.5,
+            color=FEATURE_COLOURS[i],
+            alpha=0.4,
+        )
+    ax.set(
+        xlabel="time [s]",
+        ylabel="|s_i - s*_i| [px]",
+        yscale="log",
+        title=f"Individual feature error {title} (lines: true pose, dots: detected)",
+    )
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    written.append(_save(fig, out / "feature_error.png"))
+
+    # Feature motion in the image plane (Figs. 6.5-6.7).
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    s = log.features_px.reshape(-1, 4, 2)
+    for i in range(4):
+        v = valid[:, i]
+        if np.any(v):
+            ax.plot(s[v, i, 0], s[v, i, 1], "-", lw=1, color=FEATURE_COLOURS[i])
+            ax.plot(*s[v, i][0], "o", mfc="none", color=FEATURE_COLOURS[i])
+            ax.plot(*s[v, i][-1], "s", color=FEATURE_COLOURS[i])
+        ax.plot(*s_star[i], "x", ms=10, mew=2, color="k")
+    ax.set(
+        xlim=(0, 2 * K[0, 2]),
+        ylim=(2 * K[1, 2], 0),
+        xlabel="u [px]",
+        ylabel="v [px]",
+        title=f"Feature motion {title} (o start, square final, x desired)",
+    )
+    ax.set_aspect("equal")
+    written.append(_save(fig, out / "feature_motion.png"))
+
+    # Weights and Lyapunov derivatives (Figs. 6.8-6.9).
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    _shade_phases(ax1, log, phase_names)
+    ax1.plot(log.times, log.weights[:, 0], label="w_p (PBVS)")
+    ax1.plot(log.times, log.weights[:, 1], label="w_s (IBVS)")
+    ax1.set(
+        ylabel="weight", ylim=(-0.05, 1.05), title=f"VS weights and Lyapunov derivatives {title}"
+    )
+    ax1.legend(fontsize=7)
+    ax2.plot(log.times, log.lyapunov[:, 2], label="dV_p/dt")
+    ax2.plot(log.times, log.lyapunov[:, 3], label="dV_s/dt")
+    ax2.axhline(0.0, color="k", lw=0.5)
+    ax2.set(xlabel="time [s]", ylabel="Lyapunov derivative")
+    ax2.legend(fontsize=7)
+    written.append(_save(fig, out / "weights_lyapunov.png"))
+
+    # Robot path (top view) and thrust.
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax1.plot(log.robot_state[:, 0], log.robot_state[:, 1], label="robot (true)")
+    ax1.plot(*log.robot_state[0, :2], "o", label="start")
+    docked = docked_robot_pose_W(station_xy_yaw)
+    ax1.plot(*docked[:2], "x", ms=10, mew=2, label="docked pose")
+    sx, sy, syaw = station_xy_yaw
+    corners = np.array([[-0.07, -0.14], [0.07, -0.14], [0.07, 0.14], [-0.07, 0.14], [-0.07, -0.14]])
+    c, s_ = np.cos(syaw), np.sin(syaw)
+    ax1.plot(
+        sx + c * corners[:, 0] - s_ * corners[:, 1],
+        sy + s_ * corners[:, 0] + c * corners[:, 1],
+        "k-",
+        label="station",
+    )
+    est = log.pose_estimate[log.pose_estimate[:, 3] > 0.5]
+    if len(est):
+        ax1.plot(est[:, 0], est[:, 1], "r.", ms=2, label="station estimate")
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title="Robot path (map frame)")
+    ax1.set_aspect("equal")
+    ax1.legend(fontsize=7)
+    _shade_phases(ax2, log, phase_names)
+    for i in range(4):
+        ax2.plot(log.times, log.thrust[:, i], lw=0.8, label=f"u{i + 1}")
+    ax2.set(xlabel="time [s]", ylabel="command", ylim=(-1.05, 1.05), title="Thrust commands")
+    ax2.legend(fontsize=7, ncol=2)
+    written.append(_save(fig, out / "path_thrust.png"))
+    return written
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path
