@@ -46,7 +46,7 @@ def bench_render(scenario, repeats: int = 30) -> dict[str, StageTiming]:
         s = _with_camera(scenario, scenario.camera.scaled(factor))
         renderer = RgbdRenderer(s)
         poses = _poses_in_view(repeats + 2)
-        results[label] = time_calls(lambda i, r=renderer: r.render(*poses[i]), repeats)
+        results[label] = time_calls(lambda i, r=renderer, p=poses: r.render(*p[i]), repeats)
     return results
 
 
