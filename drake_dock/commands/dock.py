@@ -60,7 +60,8 @@ def print_summary(metrics: dict, out: Path) -> None:
         f"docking {'SUCCEEDED' if metrics['success'] else 'FAILED'}"
         + ("" if metrics["success"] else f" ({metrics.get('abort_reason')})"),
         f"  mode {metrics.get('mode')}, seed {metrics.get('seed')}, start "
-        f"({start.get('x', 0):.2f} m, {start.get('y', 0):.2f} m, {start.get('yaw_deg', 0):.1f} deg)",
+        f"({start.get('x', 0):.2f} m, {start.get('y', 0):.2f} m, "
+        f"{start.get('yaw_deg', 0):.1f} deg)",
         f"  docking duration   {fmt('docking_duration_s', ' s', digits=1)}"
         f"   (hybrid phase {fmt('hybrid_duration_s', ' s', digits=1)})",
         f"  steady state       features {fmt('sse_features_px', ' px')}, position "
