@@ -59,7 +59,7 @@ class SupervisorConfig:
     docked_yaw_deg: float = 2.0
     docked_gap_m: float = 0.005
     docked_speed_m_s: float = 0.05
-    docked_dwell_s: float = 0.3
+    docked_dwell_s: float = 2.0
     # Abort: features (fewer than features_min_valid valid) lost longer than this in DOCK [s].
     features_lost_timeout_s: float = 1.0
     features_min_valid: int = 4
@@ -97,7 +97,7 @@ class ControlConfig:
     r_diag: list[float] = field(default_factory=lambda: [40.0, 40.0, 40.0, 40.0])
     # PBVS stage weight Q_p (Table 5.1: 10, 10, 10, 1e2 x3, 1e4, 2e2 x3).
     q_pbvs: list[float] = field(
-        default_factory=lambda: [30.0, 30.0, 30.0, 300.0, 300.0, 300.0, 3e2, 2e2, 2e2, 2e2]
+        default_factory=lambda: [100.0, 100.0, 100.0, 300.0, 300.0, 300.0, 1e3, 2e2, 2e2, 2e2]
     )
     # IBVS stage weight Q_s (Table 5.1: 0 x3, 3e3 x3, 0, 16e3 x3).
     q_ibvs: list[float] = field(
@@ -107,7 +107,7 @@ class ControlConfig:
     terminal_factor_pbvs: float = 30.0
     terminal_factor_ibvs: float = 30.0
     # IBVS feature weight S_s [1/px^2] (Table 5.1: 60e-4) and terminal W_s = factor * S_s (60).
-    s_ibvs_per_px2: float = 60e-4
+    s_ibvs_per_px2: float = 2e-2
     terminal_factor_features: float = 60.0
     # Velocity limits of the prediction: linear [m/s], yaw rate [rad/s].
     max_speed_m_s: float = 0.15

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_dock.free_flyer import TORQUE_SIGNS_L, THRUST_DIRECTIONS_D, VehicleParams
+from drake_dock.free_flyer import THRUST_DIRECTIONS_D, TORQUE_SIGNS_L, VehicleParams
 from drake_dock.geometry import X_BO, X_WB_from_planar, optical_twist_from_planar_velocity
 from drake_dock.perception.features import interaction_matrix
 from drake_dock.station_geometry import docked_robot_pose_W, fiducial_centres_S
@@ -89,8 +89,14 @@ def _twist_map(psi):
     return M, dM
 
 
-def augmented_dynamics(z: np.ndarray, u: np.ndarray, params: VehicleParams, K: np.ndarray,
-                       propagate_depths: bool = True, jacobian: bool = False):
+def augmented_dynamics(
+    z: np.ndarray,
+    u: np.ndarray,
+    params: VehicleParams,
+    K: np.ndarray,
+    propagate_depths: bool = True,
+    jacobian: bool = False,
+):
     """z' of the 18-state OCP model, batched over leading axes; optionally df/dz, df/du.
 
     z (..., 18), u (..., 4). u is NOT clipped here (the OCP bounds it). Returns f (..., 18) and,
@@ -176,8 +182,15 @@ def augmented_dynamics(z: np.ndarray, u: np.ndarray, params: VehicleParams, K: n
     return out, A, B
 
 
-def rk4_rollout(z0: np.ndarray, U: np.ndarray, dt: float, params: VehicleParams, K: np.ndarray,
-                propagate_depths: bool = True, jacobians: bool = False):
+def rk4_rollout(
+    z0: np.ndarray,
+    U: np.ndarray,
+    dt: float,
+    params: VehicleParams,
+    K: np.ndarray,
+    propagate_depths: bool = True,
+    jacobians: bool = False,
+):
     """RK4 (ZOH on u) rollout of the augmented model: Z (N+1, 18); with ``jacobians`` also the
     discrete Jacobians A_k = dz_{k+1}/dz_k (N, 18, 18) and B_k = dz_{k+1}/du_k (N, 18, 4).
 
@@ -206,8 +219,9 @@ def rk4_rollout(z0: np.ndarray, U: np.ndarray, dt: float, params: VehicleParams,
         Z[k + 1] = zk + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     if not jacobians:
         return Z
-    _, J, Bc = augmented_dynamics(stages, np.broadcast_to(U, (4,) + U.shape), params, K,
-                                  propagate_depths, jacobian=True)
+    _, J, Bc = augmented_dynamics(
+        stages, np.broadcast_to(U, (4,) + U.shape), params, K, propagate_depths, jacobian=True
+    )
     eye = np.broadcast_to(np.eye(NZ), (N, NZ, NZ))
     # [dk/dz | dk/du] for each stage, batched over k.
     Jz1 = J[0]
@@ -225,8 +239,13 @@ def rk4_rollout(z0: np.ndarray, U: np.ndarray, dt: float, params: VehicleParams,
 
 def augmented_state(x6, s_px, depths) -> np.ndarray:
     """z18 from the planar state, the 8 feature pixels and the 4 depths."""
-    return np.concatenate([np.asarray(x6, float), np.asarray(s_px, float).reshape(-1),
-                           np.asarray(depths, float).reshape(-1)])
+    return np.concatenate(
+        [
+            np.asarray(x6, float),
+            np.asarray(s_px, float).reshape(-1),
+            np.asarray(depths, float).reshape(-1),
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -240,6 +259,7 @@ try:
 
     _njit = _numba.njit(cache=True, fastmath=False)
 except ImportError:  # pragma: no cover - numba is a declared dependency
+
     def _njit(f):
         return f
 
@@ -399,8 +419,10 @@ def _rollout_nb(z0, U, dt, prm, Kv, R_OB_, p_BO_, propagate, want_jac):
 
 
 def _packed(params: VehicleParams, K: np.ndarray):
-    prm = np.array([params.max_thrust_n, params.mass_kg, params.lever_arm_m,
-                    params.inertia_kg_m2[2]], dtype=float)
+    prm = np.array(
+        [params.max_thrust_n, params.mass_kg, params.lever_arm_m, params.inertia_kg_m2[2]],
+        dtype=float,
+    )
     Kv = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dtype=float)
     return prm, Kv
 
@@ -408,8 +430,15 @@ def _packed(params: VehicleParams, K: np.ndarray):
 def rk4_rollout_fast(z0, U, dt, params: VehicleParams, K, propagate_depths=True, jacobians=True):
     """Compiled :func:`rk4_rollout` (depths floored at MIN_DEPTH_M): Z, and A_k, B_k if asked."""
     prm, Kv = _packed(params, K)
-    Zs, Ad, Bd = _rollout_nb(np.ascontiguousarray(z0, dtype=float),
-                             np.ascontiguousarray(U, dtype=float), float(dt), prm, Kv,
-                             np.ascontiguousarray(R_OB), np.ascontiguousarray(p_BO),
-                             bool(propagate_depths), bool(jacobians))
+    Zs, Ad, Bd = _rollout_nb(
+        np.ascontiguousarray(z0, dtype=float),
+        np.ascontiguousarray(U, dtype=float),
+        float(dt),
+        prm,
+        Kv,
+        np.ascontiguousarray(R_OB),
+        np.ascontiguousarray(p_BO),
+        bool(propagate_depths),
+        bool(jacobians),
+    )
     return (Zs, Ad, Bd) if jacobians else Zs

@@ -31,8 +31,15 @@ def _autodiff_out(value: np.ndarray, jac: np.ndarray, x) -> np.ndarray:
 class MpvsNlp:
     """The NLP of (5.18)-(5.19) (SNOPT or Ipopt). Build once; :meth:`solve` per call."""
 
-    def __init__(self, cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray,
-                 solver: str = "snopt", tolerance: float = 1e-6, max_iterations: int = 500):
+    def __init__(
+        self,
+        cfg: ControlConfig,
+        vehicle: VehicleParams,
+        K: np.ndarray,
+        solver: str = "snopt",
+        tolerance: float = 1e-6,
+        max_iterations: int = 500,
+    ):
         self.cfg, self.vehicle, self.K = cfg, vehicle, np.asarray(K, dtype=float)
         self.N, self.dt = int(cfg.horizon_steps), float(cfg.horizon_step_s)
         N = self.N
@@ -57,8 +64,9 @@ class MpvsNlp:
         self.Zv = prog.NewContinuousVariables(N + 1, NZ, "z")
         self.Uv = prog.NewContinuousVariables(N, NU, "u")
         self.zeta = prog.NewContinuousVariables(N + 1, "zeta")
-        self.init = prog.AddBoundingBoxConstraint(np.zeros(NZ), np.zeros(NZ),
-                                                  self.Zv[0]).evaluator()
+        self.init = prog.AddBoundingBoxConstraint(
+            np.zeros(NZ), np.zeros(NZ), self.Zv[0]
+        ).evaluator()
         prog.AddBoundingBoxConstraint(-1.0, 1.0, self.Uv.reshape(-1))
         prog.AddBoundingBoxConstraint(0.0, np.inf, self.zeta)
         self.vel_bounds = [
@@ -66,39 +74,66 @@ class MpvsNlp:
             for k in range(1, N + 1)
         ]
         for k in range(N):
-            prog.AddConstraint(self._dynamics_defect, np.zeros(NZ), np.zeros(NZ),
-                               np.concatenate([self.Zv[k], self.Uv[k], self.Zv[k + 1]]),
-                               description=f"rk4_{k}")
+            prog.AddConstraint(
+                self._dynamics_defect,
+                np.zeros(NZ),
+                np.zeros(NZ),
+                np.concatenate([self.Zv[k], self.Uv[k], self.Zv[k + 1]]),
+                description=f"rk4_{k}",
+            )
         self.fov_target = np.zeros(2)
         self.fov_on = False
         for k in range(N + 1):
-            prog.AddConstraint(self._fov_residual, np.array([-np.inf]), np.array([0.0]),
-                               np.concatenate([self.Zv[k, :3], [self.zeta[k]]]),
-                               description=f"fov_{k}")
+            prog.AddConstraint(
+                self._fov_residual,
+                np.array([-np.inf]),
+                np.array([0.0]),
+                np.concatenate([self.Zv[k, :3], [self.zeta[k]]]),
+                description=f"fov_{k}",
+            )
         self.state_costs = [
             prog.AddQuadraticCost(np.eye(NZ), np.zeros(NZ), self.Zv[k], is_convex=True).evaluator()
             for k in range(N + 1)
         ]
         R = np.diag(2.0 * np.tile(np.asarray(cfg.r_diag, dtype=float), N))
         prog.AddQuadraticCost(R, np.zeros(NU * N), self.Uv.reshape(-1), is_convex=True)
-        prog.AddQuadraticCost(np.eye(N + 1) * cfg.fov_slack_quadratic,
-                              np.full(N + 1, cfg.fov_slack_linear), self.zeta, is_convex=True)
+        prog.AddQuadraticCost(
+            np.eye(N + 1) * cfg.fov_slack_quadratic,
+            np.full(N + 1, cfg.fov_slack_linear),
+            self.zeta,
+            is_convex=True,
+        )
         self.prog = prog
         F, m = vehicle.max_thrust_n, vehicle.mass_kg
-        self.max_accel = np.array([2 * F / m, 2 * F / m,
-                                   4 * F * vehicle.lever_arm_m / vehicle.inertia_kg_m2[2]])
+        self.max_accel = np.array(
+            [2 * F / m, 2 * F / m, 4 * F * vehicle.lever_arm_m / vehicle.inertia_kg_m2[2]]
+        )
 
     # --- evaluators with analytic gradients --------------------------------------------------
     def _dynamics_defect(self, v):
         if v.dtype == object:
             val = ExtractValue(v).reshape(-1)
-            Zs, A, B = rk4_rollout_fast(val[:NZ], val[NZ:NZ + NU][None], self.dt, self.vehicle,
-                                        self.K, self.cfg.propagate_depths, jacobians=True)
+            Zs, A, B = rk4_rollout_fast(
+                val[:NZ],
+                val[NZ : NZ + NU][None],
+                self.dt,
+                self.vehicle,
+                self.K,
+                self.cfg.propagate_depths,
+                jacobians=True,
+            )
             J = np.hstack([A[0], B[0], -np.eye(NZ)])
-            return _autodiff_out(Zs[1] - val[NZ + NU:], J, v)
-        Zs = rk4_rollout_fast(v[:NZ], v[NZ:NZ + NU][None], self.dt, self.vehicle, self.K,
-                              self.cfg.propagate_depths, jacobians=False)
-        return Zs[1] - v[NZ + NU:]
+            return _autodiff_out(Zs[1] - val[NZ + NU :], J, v)
+        Zs = rk4_rollout_fast(
+            v[:NZ],
+            v[NZ : NZ + NU][None],
+            self.dt,
+            self.vehicle,
+            self.K,
+            self.cfg.propagate_depths,
+            jacobians=False,
+        )
+        return Zs[1] - v[NZ + NU :]
 
     def _fov_residual(self, v):
         ad = v.dtype == object
@@ -106,8 +141,11 @@ class MpvsNlp:
         if not self.fov_on:
             g, dg = -1.0, np.zeros(3)
         else:
-            g, dg = fov_cone(np.concatenate([val[:3], np.zeros(3)]), self.fov_target,
-                             np.radians(self.cfg.fov_half_angle_deg))
+            g, dg = fov_cone(
+                np.concatenate([val[:3], np.zeros(3)]),
+                self.fov_target,
+                np.radians(self.cfg.fov_half_angle_deg),
+            )
         out = np.array([float(g) - val[3]])
         if ad:
             return _autodiff_out(out, np.concatenate([dg, [-1.0]])[None, :], v)
@@ -121,8 +159,9 @@ class MpvsNlp:
         r = data.reference_z()
         for k, cost in enumerate(self.state_costs):
             w = terminal if k == N else stage
-            cost.UpdateCoefficients(np.diag(2.0 * w), -2.0 * w * r, float(w @ (r * r)),
-                                    is_convex=True)
+            cost.UpdateCoefficients(
+                np.diag(2.0 * w), -2.0 * w * r, float(w @ (r * r)), is_convex=True
+            )
         times = np.arange(1, N + 1) * self.dt
         from drake_dock.control.ocp import velocity_limits
 
@@ -138,8 +177,15 @@ class MpvsNlp:
         t0 = time.perf_counter()
         self.update(data)
         U_guess = np.clip(np.asarray(U_guess, dtype=float).reshape(self.N, NU), -1, 1)
-        Zg = rk4_rollout_fast(data.z0, U_guess, self.dt, self.vehicle, self.K,
-                              self.cfg.propagate_depths, jacobians=False)
+        Zg = rk4_rollout_fast(
+            data.z0,
+            U_guess,
+            self.dt,
+            self.vehicle,
+            self.K,
+            self.cfg.propagate_depths,
+            jacobians=False,
+        )
         guess = np.zeros(self.prog.num_vars())
         prog = self.prog
         guess[prog.FindDecisionVariableIndices(self.Zv.reshape(-1))] = Zg.reshape(-1)
@@ -153,7 +199,13 @@ class MpvsNlp:
         ok = ok and bool(np.all(np.isfinite(U)))
         Z = result.GetSolution(self.Zv) if ok else Zg
         cost = ocp_cost(Z, U, zeta, data, self.cfg) if ok else float("nan")
-        return OcpSolution(U=U, Z=Z, zeta=zeta, success=ok,
-                           solve_time_ms=(time.perf_counter() - t0) * 1e3,
-                           qp_time_ms=(t2 - t1) * 1e3, cost=cost,
-                           solver_status=result.get_solution_result().name)
+        return OcpSolution(
+            U=U,
+            Z=Z,
+            zeta=zeta,
+            success=ok,
+            solve_time_ms=(time.perf_counter() - t0) * 1e3,
+            qp_time_ms=(t2 - t1) * 1e3,
+            cost=cost,
+            solver_status=result.get_solution_result().name,
+        )

@@ -87,8 +87,9 @@ class OcpSolution:
 class MpvsRti:
     """The RTI solver of (5.18)-(5.19). Build once, call :meth:`solve` every tick."""
 
-    def __init__(self, cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray,
-                 solver: str | None = None):
+    def __init__(
+        self, cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray, solver: str | None = None
+    ):
         self.cfg = cfg
         self.vehicle = vehicle
         self.K = np.asarray(K, dtype=float)
@@ -112,33 +113,40 @@ class MpvsRti:
         self.du = prog.NewContinuousVariables(self.nu, "du")
         self.zeta = prog.NewContinuousVariables(N + 1, "zeta")
         self.vars = np.concatenate([self.du, self.zeta])
-        self.cost = prog.AddQuadraticCost(np.eye(self.nv), np.zeros(self.nv), self.vars,
-                                          is_convex=True).evaluator()
-        self.du_bounds = prog.AddBoundingBoxConstraint(-np.ones(self.nu), np.ones(self.nu),
-                                                       self.du).evaluator()
-        self.zeta_bounds = prog.AddBoundingBoxConstraint(np.zeros(N + 1),
-                                                         np.full(N + 1, np.inf),
-                                                         self.zeta).evaluator()
+        self.cost = prog.AddQuadraticCost(
+            np.eye(self.nv), np.zeros(self.nv), self.vars, is_convex=True
+        ).evaluator()
+        self.du_bounds = prog.AddBoundingBoxConstraint(
+            -np.ones(self.nu), np.ones(self.nu), self.du
+        ).evaluator()
+        self.zeta_bounds = prog.AddBoundingBoxConstraint(
+            np.zeros(N + 1), np.full(N + 1, np.inf), self.zeta
+        ).evaluator()
         self.n_rows = 3 * N + N + 1
-        self.lin = prog.AddLinearConstraint(np.zeros((self.n_rows, self.nv)),
-                                            np.full(self.n_rows, -np.inf),
-                                            np.full(self.n_rows, np.inf), self.vars).evaluator()
+        self.lin = prog.AddLinearConstraint(
+            np.zeros((self.n_rows, self.nv)),
+            np.full(self.n_rows, -np.inf),
+            np.full(self.n_rows, np.inf),
+            self.vars,
+        ).evaluator()
         self.prog = prog
         F, m = vehicle.max_thrust_n, vehicle.mass_kg
-        self.max_accel = np.array([2 * F / m, 2 * F / m,
-                                   4 * F * vehicle.lever_arm_m / vehicle.inertia_kg_m2[2]])
+        self.max_accel = np.array(
+            [2 * F / m, 2 * F / m, 4 * F * vehicle.lever_arm_m / vehicle.inertia_kg_m2[2]]
+        )
         self.R = np.tile(np.asarray(cfg.r_diag, dtype=float), N)
 
     # ------------------------------------------------------------------------------------------
     def linearize(self, z0: np.ndarray, U_guess: np.ndarray):
         """Rollout zbar (N+1, 18) and condensed sensitivities G (N+1, 18, 4N) of the guess."""
-        Zb, Ad, Bd = rk4_rollout_fast(z0, U_guess, self.dt, self.vehicle, self.K,
-                                      self.cfg.propagate_depths, jacobians=True)
+        Zb, Ad, Bd = rk4_rollout_fast(
+            z0, U_guess, self.dt, self.vehicle, self.K, self.cfg.propagate_depths, jacobians=True
+        )
         N = self.N
         G = np.zeros((N + 1, NZ, self.nu))
         for k in range(N):
             G[k + 1] = Ad[k] @ G[k]
-            G[k + 1][:, NU * k:NU * (k + 1)] += Bd[k]
+            G[k + 1][:, NU * k : NU * (k + 1)] += Bd[k]
         return Zb, G
 
     def update_qp(self, data: OcpData, U_guess: np.ndarray):
@@ -155,7 +163,7 @@ class MpvsRti:
         g = np.einsum("kia,ki->a", WG, E) + self.R * U_guess.reshape(-1)
         Q = np.zeros((self.nv, self.nv))
         Q[: self.nu, : self.nu] = 2.0 * H
-        Q[self.nu:, self.nu:] = np.eye(N + 1) * cfg.fov_slack_quadratic
+        Q[self.nu :, self.nu :] = np.eye(N + 1) * cfg.fov_slack_quadratic
         b = np.concatenate([2.0 * g, np.full(N + 1, cfg.fov_slack_linear)])
         Q = 0.5 * (Q + Q.T)
         self.cost.UpdateCoefficients(Q, b, 0.0, is_convex=True)
@@ -173,9 +181,9 @@ class MpvsRti:
         ub[: 3 * N] = vlim.reshape(-1) - vb
         if data.fov_target_xy is not None:
             gk, dg = fov_cone(Zb[:, :6], data.fov_target_xy, np.radians(cfg.fov_half_angle_deg))
-            A[3 * N:, : self.nu] = np.einsum("ki,kia->ka", dg, G[:, :3, :])
-            A[3 * N:, self.nu:] = -np.eye(N + 1)
-            ub[3 * N:] = -gk
+            A[3 * N :, : self.nu] = np.einsum("ki,kia->ka", dg, G[:, :3, :])
+            A[3 * N :, self.nu :] = -np.eye(N + 1)
+            ub[3 * N :] = -gk
         self.lin.UpdateCoefficients(A, lb, ub)
         return Zb, G
 
@@ -192,16 +200,25 @@ class MpvsRti:
         ok = ok and bool(np.all(np.isfinite(sol)))
         if ok:
             U = np.clip(U_guess + sol[: self.nu].reshape(self.N, NU), -1.0, 1.0)
-            zeta = np.maximum(sol[self.nu:], 0.0)
+            zeta = np.maximum(sol[self.nu :], 0.0)
         else:
             U = U_guess
             zeta = np.zeros(self.N + 1)
-        Z = rk4_rollout_fast(data.z0, U, self.dt, self.vehicle, self.K,
-                             self.cfg.propagate_depths, jacobians=False)
+        Z = rk4_rollout_fast(
+            data.z0, U, self.dt, self.vehicle, self.K, self.cfg.propagate_depths, jacobians=False
+        )
         from drake_dock.control.ocp import ocp_cost
 
         cost = ocp_cost(Z, U, zeta, data, self.cfg) if ok else float("nan")
         t3 = time.perf_counter()
         status = result.get_solution_result().name
-        return OcpSolution(U=U, Z=Z, zeta=zeta, success=ok, solve_time_ms=(t3 - t0) * 1e3,
-                           qp_time_ms=(t2 - t1) * 1e3, cost=cost, solver_status=status)
+        return OcpSolution(
+            U=U,
+            Z=Z,
+            zeta=zeta,
+            success=ok,
+            solve_time_ms=(t3 - t0) * 1e3,
+            qp_time_ms=(t2 - t1) * 1e3,
+            cost=cost,
+            solver_status=status,
+        )

@@ -1,5 +1,5 @@
-"""The MPVS optimal control problem (5.18)-(5.19): weights (Table 5.1, (5.17)), FOV cone (5.3)-(5.6),
-problem data shared by the real-time-iteration QP (:mod:`mpvs_rti`) and the full NLP
+"""The MPVS optimal control problem (5.18)-(5.19): weights (Table 5.1, (5.17)), FOV cone
+(5.3)-(5.6), problem data shared by the real-time-iteration QP (:mod:`mpvs_rti`) and the full NLP
 (:mod:`mpvs_nlp`).
 """
 
@@ -75,8 +75,9 @@ def fov_cone(x6: np.ndarray, p_target_W_xy: np.ndarray, half_angle_rad: float):
     grad = np.zeros(x6.shape[:-1] + (3,))
     grad[..., 0] = ct * (-rx / norm) + cax
     grad[..., 1] = ct * (-ry / norm) + cay
-    grad[..., 2] = ct * (rx * drx + ry * dry) / norm - (cax * drx + cay * dry + dcax * rx
-                                                         + dcay * ry)
+    grad[..., 2] = ct * (rx * drx + ry * dry) / norm - (
+        cax * drx + cay * dry + dcax * rx + dcay * ry
+    )
     return g, grad
 
 
@@ -109,12 +110,13 @@ def stage_errors(Z: np.ndarray, data: OcpData) -> np.ndarray:
     """z_k - r_k for each row of Z (yaw error wrapped)."""
     E = Z - data.reference_z()
     E[:, 2] = wrap_angle(E[:, 2])
-    E[:, NX + NS:] = 0.0
+    E[:, NX + NS :] = 0.0
     return E
 
 
-def ocp_cost(Z: np.ndarray, U: np.ndarray, zeta: np.ndarray, data: OcpData,
-             cfg: ControlConfig) -> float:
+def ocp_cost(
+    Z: np.ndarray, U: np.ndarray, zeta: np.ndarray, data: OcpData, cfg: ControlConfig
+) -> float:
     """J of (5.19) for a trajectory (Z (N+1, 18), U (N, 4), slacks zeta (N+1))."""
     stage, terminal = hybrid_weight_diagonals(cfg, data.w_p, data.w_s)
     E = stage_errors(Z, data)
@@ -126,9 +128,9 @@ def ocp_cost(Z: np.ndarray, U: np.ndarray, zeta: np.ndarray, data: OcpData,
 
 
 def velocity_limits(cfg: ControlConfig, v0: np.ndarray, times: np.ndarray, max_accel: np.ndarray):
-    """Per-step |v| limits (len(times), 3): the configured limits, relaxed where the current velocity
-    exceeds them by what half the available deceleration can remove by then (keeps the QP
-    feasible)."""
+    """Per-step |v| limits (len(times), 3): the configured limits, relaxed where the current
+    velocity exceeds them by what half the available deceleration can remove by then (keeps the
+    QP feasible)."""
     vmax = np.array([cfg.max_speed_m_s, cfg.max_speed_m_s, cfg.max_yaw_rate_rad_s])
     reach = np.abs(v0)[None, :] - 0.5 * max_accel[None, :] * times[:, None]
     return np.maximum(vmax[None, :], reach + 1e-3)

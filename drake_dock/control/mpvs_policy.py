@@ -1,0 +1,177 @@
+"""One control tick of the MPVS controller, independent of Drake's systems framework: the logic the
+``MpvsController`` LeafSystem and the synthetic closed loop share.
+
+Per tick: in ACQUIRE / ABORT / DOCKED the command is zero. Otherwise the OCP data are assembled
+(measured features where valid, the projection of the fiducials from the pose estimate where not),
+the solver (RTI by default, or the full NLP) runs from the shifted previous plan, and a failed,
+non-finite or over-time solve falls back to that shifted plan. The command is always finite and
+in [-1, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_dock.config.control import ControlConfig
+from drake_dock.control.feature_dynamics import (
+    NU,
+    augmented_state,
+    desired_features_px,
+    fiducials_W,
+    project_points_px,
+    rk4_rollout_fast,
+)
+from drake_dock.control.mpvs_rti import MpvsRti, shift_plan
+from drake_dock.control.ocp import OcpData, fov_cone
+from drake_dock.control.supervisor_logic import Phase
+from drake_dock.free_flyer import VehicleParams
+
+STATUS_OK = 0
+STATUS_SOLVER_FAILED = 1
+STATUS_OVER_TIME = 2
+STATUS_BAD_INPUT = 3
+STATUS_IDLE = 4  # phase without control (zero thrust)
+
+
+@dataclass
+class ControlOutput:
+    u: np.ndarray  # (4,) in [-1, 1]
+    Z_pred: np.ndarray  # (N+1, 18) predicted augmented trajectory
+    U_plan: np.ndarray  # (N, 4)
+    solve_time_ms: float
+    status: int
+    consecutive_failures: int
+    fov_slack: float
+
+
+def features_with_fallback(x6, station_xy_yaw, s_px, depths, valid, K):
+    """Measured features/depths where valid; projections from the estimated pose elsewhere."""
+    s = np.asarray(s_px, dtype=float).reshape(4, 2).copy()
+    Z = np.asarray(depths, dtype=float).reshape(4).copy()
+    valid = np.asarray(valid, dtype=bool).reshape(4) & np.all(np.isfinite(s), axis=1)
+    valid &= np.isfinite(Z) & (Z > 0)
+    if not np.all(valid):
+        s_hat, Z_hat = project_points_px(fiducials_W(station_xy_yaw), x6, K)
+        s[~valid] = s_hat[~valid]
+        Z[~valid] = Z_hat[~valid]
+    return s.reshape(-1), Z
+
+
+class MpvsPolicy:
+    """Stateful MPVS tick: warm start, failure count, fallbacks."""
+
+    def __init__(self, cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray, solver=None):
+        self.cfg, self.vehicle, self.K = cfg, vehicle, np.asarray(K, dtype=float)
+        self.N = int(cfg.horizon_steps)
+        if cfg.formulation == "nlp":
+            from drake_dock.control.mpvs_nlp import MpvsNlp
+
+            self.solver = solver or MpvsNlp(cfg, vehicle, K, solver=cfg.solver)
+        else:
+            self.solver = solver or MpvsRti(cfg, vehicle, K)
+        self.s_star = desired_features_px(self.K)
+        self.reset()
+
+    def reset(self):
+        self.U_prev = np.zeros((self.N, NU))
+        self.last_time = None
+        self.failures = 0
+
+    def _idle(self, z0, status):
+        self.U_prev = np.zeros((self.N, NU))
+        self.last_time = None
+        Z = rk4_rollout_fast(
+            z0,
+            self.U_prev,
+            self.cfg.horizon_step_s,
+            self.vehicle,
+            self.K,
+            self.cfg.propagate_depths,
+            jacobians=False,
+        )
+        return ControlOutput(np.zeros(NU), Z, self.U_prev.copy(), 0.0, status, self.failures, 0.0)
+
+    def step(self, t, x6, station_xy_yaw, s_px, depths, valid, weights, reference, phase):
+        cfg = self.cfg
+        x6 = np.asarray(x6, dtype=float)
+        bad = (
+            station_xy_yaw is None
+            or not np.all(np.isfinite(x6))
+            or not np.all(np.isfinite(reference))
+            or not np.all(np.isfinite(weights))
+        )
+        if bad:
+            z0 = np.zeros(18)
+            if np.all(np.isfinite(x6)):
+                z0 = augmented_state(x6, np.zeros(8), np.ones(4))
+            if int(phase) in (Phase.ALIGN, Phase.DOCK):
+                self.failures += 1
+                return self._fallback(t, z0, STATUS_BAD_INPUT)
+            return self._idle(z0, STATUS_IDLE)
+        s, Z = features_with_fallback(x6, station_xy_yaw, s_px, depths, valid, self.K)
+        z0 = augmented_state(x6, s, Z)
+        if int(phase) not in (Phase.ALIGN, Phase.DOCK):
+            return self._idle(z0, STATUS_IDLE)
+        w_p, w_s = float(np.clip(weights[0], 0, 1)), float(np.clip(weights[1], 0, 1))
+        if int(phase) == Phase.ALIGN:
+            w_p, w_s = 1.0, 0.0
+        target = fiducials_W(station_xy_yaw)[:, :2].mean(axis=0)
+        data = OcpData(
+            z0=z0,
+            reference=np.asarray(reference, dtype=float),
+            s_star=self.s_star,
+            w_p=w_p,
+            w_s=w_s,
+            fov_target_xy=target,
+        )
+        guess = self._shifted(t)
+        try:
+            sol = self.solver.solve(data, guess)
+        except (RuntimeError, ValueError, FloatingPointError):
+            sol = None
+        if sol is None or not sol.success or not np.all(np.isfinite(sol.U)):
+            self.failures += 1
+            return self._fallback(t, z0, STATUS_SOLVER_FAILED, sol, data)
+        if sol.solve_time_ms > cfg.max_solve_time_s * 1e3:
+            self.failures += 1
+            return self._fallback(t, z0, STATUS_OVER_TIME, sol, data)
+        self.failures = 0
+        self.U_prev, self.last_time = sol.U.copy(), t
+        g0, _ = fov_cone(x6, target, np.radians(cfg.fov_half_angle_deg))
+        return ControlOutput(
+            np.clip(sol.U[0], -1, 1),
+            sol.Z,
+            sol.U.copy(),
+            sol.solve_time_ms,
+            STATUS_OK,
+            0,
+            float(max(g0, 0.0)),
+        )
+
+    def _shifted(self, t):
+        if self.last_time is None:
+            return self.U_prev.copy()
+        return shift_plan(self.U_prev, t - self.last_time, self.cfg.horizon_step_s)
+
+    def _fallback(self, t, z0, status, sol=None, data=None):
+        U = np.nan_to_num(np.clip(self._shifted(t), -1.0, 1.0))
+        self.U_prev, self.last_time = U, t
+        Z = rk4_rollout_fast(
+            z0,
+            U,
+            self.cfg.horizon_step_s,
+            self.vehicle,
+            self.K,
+            self.cfg.propagate_depths,
+            jacobians=False,
+        )
+        ms = sol.solve_time_ms if sol is not None else 0.0
+        slack = 0.0
+        if data is not None and data.fov_target_xy is not None:
+            g0, _ = fov_cone(z0[:6], data.fov_target_xy, np.radians(self.cfg.fov_half_angle_deg))
+            slack = float(max(g0, 0.0))
+        return ControlOutput(
+            U[0].copy(), np.nan_to_num(Z), U.copy(), ms, status, self.failures, slack
+        )
