@@ -11,6 +11,7 @@ COMMAND_MODULES = [
     "demo",
     "dock",
     "campaign",
+    "evaluate",
     "hardware",
     "emulate",
     "replay",
