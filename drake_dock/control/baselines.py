@@ -85,6 +85,8 @@ class BaselinePolicy:
         cfg = self.cfg
         x6 = np.asarray(x6, dtype=float)
         empty = np.zeros((self.N + 1, 18))
+        if np.all(np.isfinite(x6)):
+            empty[:, :6] = x6  # no prediction: the current state held
         plan = np.zeros((self.N, 4))
         if int(phase) not in (Phase.ALIGN, Phase.DOCK):
             return ControlOutput(np.zeros(4), empty, plan, 0.0, STATUS_IDLE, 0, 0.0)
@@ -98,3 +100,14 @@ class BaselinePolicy:
         nu = saturate_velocity(nu, cfg.max_speed_m_s, cfg.max_yaw_rate_rad_s)
         u = velocity_tracking_command(x6, nu, cfg.baseline_velocity_gain, self.vehicle)
         return ControlOutput(u, empty, plan, 0.0, STATUS_OK, 0, 0.0)
+
+
+def make_policy(cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray):
+    """The controller policy chosen by ``cfg.controller`` (mpvs, ibvs or pbvs)."""
+    if cfg.controller == "mpvs":
+        from drake_dock.control.mpvs_policy import MpvsPolicy
+
+        return MpvsPolicy(cfg, vehicle, K)
+    if cfg.controller in ("ibvs", "pbvs"):
+        return BaselinePolicy(cfg, vehicle, K, cfg.controller)
+    raise ValueError(f"unknown controller {cfg.controller!r}; choose mpvs, ibvs or pbvs")

@@ -13,9 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from drake_dock.free_flyer import THRUST_DIRECTIONS_D, TORQUE_SIGNS_L, VehicleParams
-from drake_dock.geometry import X_BO, X_WB_from_planar, optical_twist_from_planar_velocity
-from drake_dock.perception.features import interaction_matrix
-from drake_dock.station_geometry import docked_robot_pose_W, fiducial_centres_S
+from drake_dock.geometry import X_BO, X_WS_from_planar, optical_twist_from_planar_velocity
+from drake_dock.perception.features import (
+    X_WO_from_robot_pose,
+    desired_features,
+    fiducial_centres_W,
+    interaction_matrix,
+    project_points,
+)
 
 NUM_FEATURES = 4
 NX = 6
@@ -31,34 +36,21 @@ p_BO = _X_BO.translation().copy()
 
 
 def project_points_px(p_W: np.ndarray, x6_or_pose, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (N, 2) and depths (N,) of map-frame points seen by the camera of a robot pose.
-
-    (Private helper until perception.features offers a projection; pinhole (2.3)-(2.4).)
-    """
-    x, y, yaw = np.asarray(x6_or_pose, dtype=float)[:3]
-    X_WO = X_WB_from_planar(x, y, yaw) @ _X_BO
-    p_O = (X_WO.inverse().GetAsMatrix4() @ np.vstack([np.asarray(p_W).T, np.ones(len(p_W))]))[:3]
-    Z = p_O[2]
-    u = K[0, 0] * p_O[0] / Z + K[0, 2]
-    v = K[1, 1] * p_O[1] / Z + K[1, 2]
-    return np.column_stack([u, v]), Z
+    """Pixels (N, 2) and depths (N,) of map-frame points seen from a planar robot pose (x, y, yaw,
+    ...): :func:`drake_dock.perception.features.project_points` through the camera mount."""
+    pose = np.asarray(x6_or_pose, dtype=float)[:3]
+    return project_points(p_W, X_WO_from_robot_pose(pose), K)
 
 
 def fiducials_W(station_xy_yaw) -> np.ndarray:
     """(4, 3) fiducial centres in the map for a station at planar pose (x, y, yaw)."""
-    sx, sy, syaw = station_xy_yaw
-    c, s = np.cos(syaw), np.sin(syaw)
-    p_S = fiducial_centres_S()
-    return np.column_stack(
-        [sx + c * p_S[:, 0] - s * p_S[:, 1], sy + s * p_S[:, 0] + c * p_S[:, 1], p_S[:, 2]]
-    )
+    return fiducial_centres_W(X_WS_from_planar(*np.asarray(station_xy_yaw, dtype=float)[:3]))
 
 
 def desired_features_px(K: np.ndarray) -> np.ndarray:
-    """s_star (8,): the fiducials projected from the docked pose (independent of the station)."""
-    pose = docked_robot_pose_W((0.0, 0.0, 0.0))
-    s, _ = project_points_px(fiducials_W((0.0, 0.0, 0.0)), pose, K)
-    return s.reshape(-1)
+    """s_star (8,) [px]: :func:`drake_dock.perception.features.desired_features` flattened."""
+    s_star, _ = desired_features(K)
+    return np.asarray(s_star, dtype=float).reshape(-1)
 
 
 def feature_rates(s_px: np.ndarray, Z: np.ndarray, x6: np.ndarray, K: np.ndarray) -> np.ndarray:

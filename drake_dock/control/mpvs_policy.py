@@ -54,6 +54,9 @@ def features_with_fallback(x6, station_xy_yaw, s_px, depths, valid, K):
     valid &= np.isfinite(Z) & (Z > 0)
     if not np.all(valid):
         s_hat, Z_hat = project_points_px(fiducials_W(station_xy_yaw), x6, K)
+        # Behind the camera the projection is NaN: park such points at the principal point, far.
+        s_hat = np.where(np.isfinite(s_hat), s_hat, np.asarray(K)[:2, 2])
+        Z_hat = np.where(np.isfinite(Z_hat) & (Z_hat > 0.05), Z_hat, 5.0)
         s[~valid] = s_hat[~valid]
         Z[~valid] = Z_hat[~valid]
     return s.reshape(-1), Z

@@ -109,6 +109,46 @@ class SupervisorLogic:
         self.mated_since = None
         self.phase_start_time = {}
 
+    # --- state as a vector (so a LeafSystem can keep it in its discrete state) --------------
+    STATE_SIZE = 20
+
+    def to_vector(self) -> np.ndarray:
+        def opt(v):
+            return np.nan if v is None else float(v)
+
+        st = self.last_station if self.last_station is not None else np.full(3, np.nan)
+        starts = [opt(self.phase_start_time.get(p)) for p in Phase]
+        return np.array(
+            [
+                float(self.phase),
+                float(self.reason),
+                *self.reference,
+                float(self.use_intermediate),
+                *st,
+                opt(self.features_lost_since),
+                opt(self.pose_lost_since),
+                opt(self.mated_since),
+                *starts,
+            ]
+        )
+
+    def from_vector(self, v: np.ndarray) -> None:
+        def opt(x):
+            return None if np.isnan(x) else float(x)
+
+        v = np.asarray(v, dtype=float)
+        self.phase = Phase(int(v[0]))
+        self.reason = AbortReason(int(v[1]))
+        self.reference = v[2:8].copy()
+        self.use_intermediate = bool(v[8] > 0.5)
+        self.last_station = None if np.any(np.isnan(v[9:12])) else v[9:12].copy()
+        self.features_lost_since = opt(v[12])
+        self.pose_lost_since = opt(v[13])
+        self.mated_since = opt(v[14])
+        self.phase_start_time = {
+            p: opt(v[15 + i]) for i, p in enumerate(Phase) if opt(v[15 + i]) is not None
+        }
+
     def _enter(self, phase: Phase, t: float):
         self.phase = phase
         self.phase_start_time.setdefault(phase, t)
@@ -193,3 +233,27 @@ class SupervisorLogic:
             else:
                 self.mated_since = None
         return self.phase
+
+
+def station_xy_yaw_from_estimate(estimate) -> np.ndarray | None:
+    """(x, y, yaw) of a station pose estimate, or None when there is no valid one.
+
+    Duck-typed: an object with ``X_WS`` (RigidTransform) and ``valid`` (the perception engineer's
+    typed estimate), a bare RigidTransform (taken as valid), or None.
+    """
+    from pydrake.math import RigidTransform
+
+    from drake_dock.geometry import planar_from_pose
+
+    if estimate is None:
+        return None
+    if isinstance(estimate, RigidTransform):
+        X_WS = estimate
+    else:
+        if not bool(getattr(estimate, "valid", False)):
+            return None
+        X_WS = getattr(estimate, "X_WS", None)
+        if X_WS is None:
+            return None
+    xy_yaw = planar_from_pose(X_WS)
+    return xy_yaw if np.all(np.isfinite(xy_yaw)) else None
