@@ -25,9 +25,11 @@ class BlobDetectorConfig:
     max_ellipse_fill: float = 1.2
     # Blobs at least this large [px, semi-major axis] must show their light centre as a hole.
     min_radius_for_centre_px: float = 3.5
-    # Accepted (light-centre area) / (disk area) ratio [-]; the model's is (7/18)^2 = 0.15.
-    min_centre_area_ratio: float = 0.04
-    max_centre_area_ratio: float = 0.40
+    # Accepted (light-centre area) / (disk area) ratio: the model's (7/18)^2 = 0.15 with the
+    # centre radius widened/narrowed by this many pixels (contour pixelation, blur) [px] ...
+    centre_radius_slack_px: float = 1.0
+    # ... and then by this absolute margin on the ratio [-].
+    centre_area_ratio_margin: float = 0.1
     # Maximum offset of the light centre from the disk centre, in semi-major axes [-].
     max_centre_offset: float = 0.35
     # Maximum mean chroma (max - min of R, G, B) of the ink [levels of 255]: grey, not coloured.
@@ -42,7 +44,7 @@ class BlobDetectorConfig:
     ambiguity_ratio: float = 3.0
     # Accepted ratio of a blob's measured to its predicted semi-major axis [-].
     min_size_ratio: float = 0.6
-    max_size_ratio: float = 1.6
+    max_size_ratio: float = 2.0
     # Gate around the features predicted from the station pose estimate [px].
     prediction_gate_px: float = 60.0
     # Half width of the window of the robust (median) depth around each feature [px].

@@ -164,7 +164,16 @@ def _scan_contours(contours, hierarchy, mask, value, rgb, config, scored, retry)
                 hole = contours[child]
             child = hierarchy[child][0]
         candidate = _refine_candidate(
-            contour, hole, value, rgb, major, minor, area, (height, width), config
+            contour,
+            hole,
+            value,
+            rgb,
+            major,
+            minor,
+            area,
+            (height, width),
+            config,
+            merged=not retry,
         )
         if candidate is not None:
             scored.append((abs(fill - 1.0), candidate))
@@ -204,6 +213,18 @@ def _retry_from_holes(contours, hierarchy, index, mask, value, rgb, config, scor
             _scan_contours(sub, sub_h[0], mask, value, rgb, config, scored, retry=False)
 
 
+def centre_area_ratio_bounds(major_px: float, config: BlobDetectorConfig) -> tuple[float, float]:
+    """Accepted (centre contour area) / (disk contour area) for a disk of semi-major axis
+    ``major_px``. OpenCV's contours run through boundary pixel centres, so a hole's contour area
+    grows by about half a pixel of radius and the disk's shrinks by as much; blur adds more."""
+    k = np.sqrt(CENTRE_AREA_RATIO)
+    slack = config.centre_radius_slack_px
+    hi = ((k * major_px + slack) / max(major_px - 0.5 * slack, 1e-6)) ** 2
+    lo = (max(k * major_px - slack, 0.0) / (major_px + 0.5 * slack)) ** 2
+    margin = config.centre_area_ratio_margin
+    return max(lo - margin, 0.0), hi + margin
+
+
 def _centroid(weight: np.ndarray, x0: int, y0: int) -> np.ndarray | None:
     """Weighted centroid of a float32 ROI at (x0, y0), in Drake's pixel coordinates (the centre
     of pixel (i, j) is at (i + 0.5, j + 0.5))."""
@@ -213,8 +234,11 @@ def _centroid(weight: np.ndarray, x0: int, y0: int) -> np.ndarray | None:
     return np.array([m["m10"] / m["m00"] + x0 + 0.5, m["m01"] / m["m00"] + y0 + 0.5])
 
 
-def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, config):
-    """Colour/contrast/centre checks and the sub-pixel centre; None if rejected."""
+def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, config, merged=False):
+    """Colour/contrast/centre checks and the sub-pixel centre; None if rejected.
+
+    ``merged``: the disk was cut out of a larger dark region, so its outline is not its own and
+    only the light centre's centroid is used."""
     height, width = shape
     pad = 3
     x, y, w, h = cv2.boundingRect(contour)
@@ -231,7 +255,8 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
         centre_area = cv2.contourArea(hole)
         ratio = centre_area / max(area, 1e-9)
         hm = cv2.moments(hole)
-        if hm["m00"] > 0 and config.min_centre_area_ratio <= ratio <= config.max_centre_area_ratio:
+        lo, hi = centre_area_ratio_bounds(major, config)
+        if hm["m00"] > 0 and lo <= ratio <= hi:
             om = cv2.moments(contour)
             c_outer = np.array([om["m10"], om["m01"]]) / om["m00"]
             c_hole = np.array([hm["m10"], hm["m01"]]) / hm["m00"]
@@ -256,6 +281,15 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
     ink_rgb = rgb[y0:y1, x0:x1][ink][:, :3].astype(np.int16)
     if float(np.mean(ink_rgb.max(axis=1) - ink_rgb.min(axis=1))) > config.max_chroma:
         return None
+    if has_centre:
+        # Size from the light centre, whose outline is always its own (the disk's may merge with
+        # dark pixels around it); its contour runs about half a pixel outside the light pixels.
+        hole_major, hole_minor, _ = _ellipse_axes(cv2.moments(hole))
+        ratio = station_geometry.FIDUCIAL_RADIUS_M / station_geometry.FIDUCIAL_CENTRE_RADIUS_M
+        if hole_major >= 4.0:
+            from_centre = ratio * (hole_major - 0.5)
+            merged = merged or major > 1.25 * from_centre + 1.0
+            major, minor = from_centre, ratio * max(hole_minor - 0.5, 0.5)
     # Grey-level centroids: darkness in [0, 1] over the grown disk (the centre counted as disk).
     darkness = np.clip((level_bright - roi_v) * (1.0 / max(contrast, 1e-6)), 0.0, 1.0)
     disk_weight = np.where(centre > 0, np.float32(1.0), darkness) * (grown > 0)
@@ -264,7 +298,9 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
         return None
     if has_centre and np.sqrt(centre_area / np.pi) >= config.min_centre_radius_for_refinement_px:
         c_light = _centroid(((1.0 - darkness) * (centre > 0)).astype(np.float32), x0, y0)
-        if c_light is not None:
+        if c_light is not None and merged:
+            centre_px = c_light
+        elif c_light is not None:
             # The centroid bias of a projected disk grows with r^2: extrapolate to r = 0.
             k = CENTRE_AREA_RATIO
             centre_px = (c_light - k * centre_px) / (1.0 - k)

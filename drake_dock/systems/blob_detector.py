@@ -1,0 +1,132 @@
+"""BlobDetector: the four fiducial features s, their depths Z and validity from the RGB-D frame."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from drake_dock.config.features import BlobDetectorConfig
+from drake_dock.perception import blobs, features
+from drake_dock.perception.blobs import N_FIDUCIALS
+
+
+def valid_station_pose(estimate) -> RigidTransform | None:
+    """X_WS of a station pose estimate (any object with ``X_WS`` and ``valid``, or a bare
+    RigidTransform), or None when there is none or it is not valid."""
+    if estimate is None:
+        return None
+    if isinstance(estimate, RigidTransform):
+        return estimate
+    if not bool(getattr(estimate, "valid", False)):
+        return None
+    X_WS = getattr(estimate, "X_WS", None)
+    return X_WS if isinstance(X_WS, RigidTransform) else None
+
+
+class BlobDetector(LeafSystem):
+    """Blob fiducial detector (thesis 6.2.2) at a fixed rate (BlobDetectorConfig.period_s).
+
+    .. pydrake_system::
+
+        name: BlobDetector
+        input_ports:
+        - color_image (ImageRgba8U)
+        - depth_image (ImageDepth32F, metres)
+        - robot_state (6: x, y, yaw, vx, vy, omega; map frame)
+        - station_pose_estimate (abstract, optional: object with X_WS and valid, or None)
+        output_ports:
+        - features_px (8: u1, v1, ..., u4, v4 [px], in the order of s_star)
+        - features_normalized (8: x1, y1, ... = ((u - cx)/fx, (v - cy)/fy))
+        - depths (4 [m])
+        - valid (4: 1 = detected and ordered this update, 0 = not)
+        - timestamp (1: time [s] of the frame behind the outputs; -1 before the first)
+
+    Each periodic update detects blobs in the colour image, puts them in the order of
+    ``s_star`` (:func:`blobs.match_fiducials`, gated by the station pose estimate when one is
+    connected and valid) and stores the result as discrete state; outputs only copy it.
+
+    Depths: the median of valid depth pixels in a small window at each feature; where there is
+    none, the depth predicted from the station pose estimate, else the layout fit's depth.
+    Entries of features that are not valid hold the prediction from the pose estimate (or the
+    layout fit) when there is one, else their last value: read ``valid`` before using them.
+    """
+
+    def __init__(self, K: np.ndarray, config: BlobDetectorConfig | None = None):
+        super().__init__()
+        self._K = np.asarray(K, dtype=float).copy()
+        self._config = config or BlobDetectorConfig()
+        self._color = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U())
+        )
+        self._depth = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F())
+        )
+        self._state = self.DeclareVectorInputPort("robot_state", 6)
+        self._estimate = self.DeclareAbstractInputPort(
+            "station_pose_estimate", AbstractValue.Make(None)
+        )
+        s_star, Z_star = features.desired_features(self._K)
+        self._groups = {}
+        for name, init in (
+            ("features_px", s_star.reshape(-1)),
+            ("features_normalized", features.pixels_to_normalized(s_star, self._K).reshape(-1)),
+            ("depths", Z_star),
+            ("valid", np.zeros(N_FIDUCIALS)),
+            ("timestamp", np.array([-1.0])),
+        ):
+            index = self.DeclareDiscreteState(np.asarray(init, dtype=float))
+            self._groups[name] = index
+            self.DeclareStateOutputPort(name, index)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=self._config.period_s, offset_sec=0.0, update=self._update
+        )
+        # The same update on demand (CalcForcedDiscreteVariableUpdate), e.g. for tests.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    @property
+    def config(self) -> BlobDetectorConfig:
+        return self._config
+
+    def _prediction(self, context):
+        """Pixels and depths of the fiducials projected from the pose estimate, or (None, None)."""
+        if not self._estimate.HasValue(context):
+            return None, None
+        X_WS = valid_station_pose(self._estimate.Eval(context))
+        if X_WS is None:
+            return None, None
+        x = self._state.Eval(context)
+        s_pred, Z_pred = features.project_fiducials(x[:3], X_WS, self._K)
+        if not np.all(Z_pred > 0):
+            return None, None
+        return s_pred, Z_pred
+
+    def _update(self, context, discrete_state):
+        color = self._color.Eval(context).data
+        depth_image = self._depth.Eval(context).data
+        s_pred, Z_pred = self._prediction(context)
+        candidates = blobs.detect_blob_candidates(color, self._config)
+        match = blobs.match_fiducials(candidates, self._K, self._config, s_pred, Z_pred)
+        valid = match.valid
+        old = context.get_discrete_state(self._groups["features_px"]).get_value().reshape(-1, 2)
+        old_Z = context.get_discrete_state(self._groups["depths"]).get_value()
+        if s_pred is not None:
+            fallback_s, fallback_Z = s_pred, Z_pred
+        elif match.method == "layout":
+            fallback_s, fallback_Z = match.s_fit_px, match.Z_fit
+        else:
+            fallback_s, fallback_Z = old, old_Z
+        s = np.where(valid[:, None], match.s_px, fallback_s)
+        s = np.where(np.isfinite(s), s, old)
+        Z = blobs.robust_depths(depth_image[..., 0], s, self._config.depth_window_px)
+        Z = np.where(valid & np.isfinite(Z), Z, fallback_Z)
+        Z = np.where(np.isfinite(Z) & (Z > 0), Z, old_Z)
+        g = self._groups
+        discrete_state.get_mutable_vector(g["features_px"]).SetFromVector(s.reshape(-1))
+        discrete_state.get_mutable_vector(g["features_normalized"]).SetFromVector(
+            features.pixels_to_normalized(s, self._K).reshape(-1)
+        )
+        discrete_state.get_mutable_vector(g["depths"]).SetFromVector(Z)
+        discrete_state.get_mutable_vector(g["valid"]).SetFromVector(valid.astype(float))
+        discrete_state.get_mutable_vector(g["timestamp"]).SetFromVector([context.get_time()])
+        return EventStatus.Succeeded()

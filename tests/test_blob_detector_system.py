@@ -1,0 +1,146 @@
+"""BlobDetector through its ports: fixed images, a short simulation, the pose-estimate gate."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from drake_dock import geometry
+from drake_dock.config.features import BlobDetectorConfig
+from drake_dock.perception import features
+from drake_dock.perception.synthetic_fiducials import render_synthetic
+from drake_dock.scenario import CameraParams
+from drake_dock.systems.blob_detector import BlobDetector
+
+CAMERA = CameraParams().scaled(0.5)  # 320 x 240 keeps the test fast
+K = CAMERA.intrinsics()
+X_WS = geometry.X_WS_from_planar(0.2, -0.1, 0.3)
+
+
+def robot_pose_in_front(distance, lateral=0.0, yaw=0.0):
+    p_W = X_WS.multiply([distance, lateral, 0.0])
+    return np.array([p_W[0], p_W[1], 0.3 + yaw])
+
+
+def images(frame):
+    h, w = frame.depth.shape
+    color = ImageRgba8U(w, h)
+    color.mutable_data[..., :3] = frame.color
+    color.mutable_data[..., 3] = 255
+    depth = ImageDepth32F(w, h)
+    depth.mutable_data[..., 0] = frame.depth
+    return color, depth
+
+
+def fixed_context(system, frame, pose, estimate=None):
+    context = system.CreateDefaultContext()
+    color, depth = images(frame)
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, depth)
+    system.GetInputPort("robot_state").FixValue(context, np.concatenate([pose, np.zeros(3)]))
+    if estimate is not False:
+        system.GetInputPort("station_pose_estimate").FixValue(context, estimate)
+    return context
+
+
+def run_update(system, context):
+    state = context.get_discrete_state().Clone()
+    system.CalcForcedDiscreteVariableUpdate(context, state)
+    context.SetDiscreteState(state)
+
+
+def outputs(system, context):
+    names = ["features_px", "features_normalized", "depths", "valid", "timestamp"]
+    return {n: system.GetOutputPort(n).Eval(context).copy() for n in names}
+
+
+def test_ports_and_sizes():
+    system = BlobDetector(K)
+    sizes = {"features_px": 8, "features_normalized": 8, "depths": 4, "valid": 4, "timestamp": 1}
+    for name, size in sizes.items():
+        assert system.GetOutputPort(name).size() == size
+    assert system.GetInputPort("robot_state").size() == 6
+    for name in ("color_image", "depth_image", "station_pose_estimate"):
+        system.GetInputPort(name)  # exists
+    context = system.CreateDefaultContext()
+    out = outputs(system, context)
+    assert np.all(out["valid"] == 0) and out["timestamp"][0] == -1.0
+
+
+@pytest.mark.parametrize("estimate", [False, None, "valid"])
+def test_detects_and_orders_features_with_depths(estimate):
+    pose = robot_pose_in_front(0.9, 0.05, 0.1)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    system = BlobDetector(K)
+    if estimate == "valid":
+        estimate = SimpleNamespace(X_WS=X_WS, valid=True)
+    context = fixed_context(system, frame, pose, estimate)
+    run_update(system, context)
+    out = outputs(system, context)
+    assert np.all(out["valid"] == 1)
+    np.testing.assert_allclose(out["features_px"].reshape(-1, 2), frame.s_true_px, atol=0.5)
+    np.testing.assert_allclose(
+        out["features_normalized"].reshape(-1, 2),
+        features.pixels_to_normalized(frame.s_true_px, K),
+        atol=0.5 / K[0, 0],
+    )
+    np.testing.assert_allclose(out["depths"], frame.Z_true, atol=0.01)
+
+
+def test_depth_falls_back_to_the_pose_estimate_prediction():
+    pose = robot_pose_in_front(0.9)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    frame.depth[:] = np.inf  # no depth returns at all
+    system = BlobDetector(K)
+    context = fixed_context(system, frame, pose, SimpleNamespace(X_WS=X_WS, valid=True))
+    run_update(system, context)
+    out = outputs(system, context)
+    _, Z_pred = features.project_fiducials(pose, X_WS, K)
+    np.testing.assert_allclose(out["depths"], Z_pred, atol=1e-9)
+    assert np.all(out["valid"] == 1)
+
+
+def test_a_wrong_pose_estimate_invalidates_inconsistent_features():
+    pose = robot_pose_in_front(0.9)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    far_off = geometry.X_WS_from_planar(0.2, 0.4, 0.3)  # 0.5 m sideways: far outside the gate
+    system = BlobDetector(K, BlobDetectorConfig(prediction_gate_px=30.0))
+    context = fixed_context(system, frame, pose, SimpleNamespace(X_WS=far_off, valid=True))
+    run_update(system, context)
+    assert np.all(outputs(system, context)["valid"] == 0)
+    # The same estimate flagged invalid is ignored.
+    context = fixed_context(system, frame, pose, SimpleNamespace(X_WS=far_off, valid=False))
+    run_update(system, context)
+    assert np.all(outputs(system, context)["valid"] == 1)
+
+
+def test_periodic_update_in_a_simulator():
+    pose = robot_pose_in_front(1.2, -0.05)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    config = BlobDetectorConfig(period_s=0.05)
+    system = BlobDetector(K, config)
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    color, depth = images(frame)
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, depth)
+    system.GetInputPort("robot_state").FixValue(context, np.concatenate([pose, np.zeros(3)]))
+    simulator.AdvanceTo(0.12)
+    out = outputs(system, context)
+    assert out["timestamp"][0] == pytest.approx(0.10)
+    assert np.all(out["valid"] == 1)
+    np.testing.assert_allclose(out["features_px"].reshape(-1, 2), frame.s_true_px, atol=0.5)
+
+
+def test_nothing_to_see_gives_no_valid_features():
+    pose = robot_pose_in_front(1.0)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    frame.color[:] = 180
+    system = BlobDetector(K)
+    context = fixed_context(system, frame, pose)
+    run_update(system, context)
+    out = outputs(system, context)
+    assert np.all(out["valid"] == 0)
+    assert np.all(np.isfinite(out["features_px"])) and np.all(out["depths"] > 0)
