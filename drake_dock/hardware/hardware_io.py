@@ -6,11 +6,12 @@
 * ``mavlink``: odometry in and the normalised body wrench out over MAVLink 2
   (:class:`~drake_dock.hardware.mavlink_io.MavlinkRobotIo`).
 
-In both, RGB-D frames arrive over LCM as Drake's ``lcmt_image_array`` and the status goes out over
-LCM. ``data_age`` is the wall-clock age of the newest accepted odometry and camera frame, and the
-command sender zeroes the command itself on stale data, link loss or malformed input
-(:mod:`drake_dock.hardware.safety`). Everything received and sent is written to an LCM event log
-when ``scenario.hardware.log_path`` is set.
+In both, RGB-D frames arrive over LCM as Drake's ``lcmt_image_array`` (decoded in
+:mod:`drake_dock.hardware.lcm_io`) and the status goes out over LCM. ``data_age`` is the
+wall-clock age of the newest accepted odometry and camera frame, and the command sender zeroes
+the command itself on stale data, link loss or malformed input (:mod:`drake_dock.hardware.safety`).
+Everything received and sent is written to an LCM event log when ``scenario.hardware.log_path``
+is set.
 
 Run the diagram paced to wall-clock time: :func:`configure_hardware_simulator`.
 """
@@ -23,17 +24,17 @@ import numpy as np
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.sensors import LcmImageArrayToImages
 
 from drake_dock.hardware.event_log import MAVLINK_RX_CHANNEL, MAVLINK_TX_CHANNEL, open_log
 from drake_dock.hardware.lcm_io import (
     DataAgeMonitor,
     LoggingLcmSerializer,
     OdometryToRobotState,
-    SafeImageArraySerializer,
+    RgbdFrameToImages,
     SafeLcmSerializer,
     StatusEncoder,
     ThrustCommandEncoder,
+    rgbd_serializer,
     validate_odometry,
 )
 from drake_dock.hardware.lcmtypes.drake_dock_lcm import odometry_t, status_t, thrust_command_t
@@ -50,7 +51,7 @@ class HardwareIo:
     log: object
     drake_lcm: DrakeLcm
     lcm_interface: LcmInterfaceSystem
-    camera_serializer: SafeImageArraySerializer
+    camera_serializer: SafeLcmSerializer
     odometry_serializer: SafeLcmSerializer | None = None
     mavlink: object = None  # MavlinkRobotIo
     thrust_channel: str = ""
@@ -151,14 +152,14 @@ def add_hardware_io(
         drake_lcm.Subscribe(channel, lambda data, channel=channel: log.write(channel, data))
 
     # RGB-D frames (both variants).
-    camera_serializer = SafeImageArraySerializer(channels.rgbd_channel, gate.note_malformed)
+    camera_serializer = rgbd_serializer(channels.rgbd_channel, gate.note_malformed)
     rgbd = builder.AddSystem(
         LcmSubscriberSystem(channels.rgbd_channel, camera_serializer, lcm_interface)
     )
     rgbd.set_name("rgbd_subscriber")
-    images = builder.AddSystem(LcmImageArrayToImages())
+    images = builder.AddSystem(RgbdFrameToImages(scenario.camera.width, scenario.camera.height))
     images.set_name("rgbd_to_images")
-    builder.Connect(rgbd.get_output_port(), images.image_array_t_input_port())
+    builder.Connect(rgbd.get_output_port(), images.GetInputPort("rgbd_frame"))
     systems.update(rgbd_subscriber=rgbd, rgbd_to_images=images)
 
     io = HardwareIo(protocol, gate, log, drake_lcm, lcm_interface, camera_serializer)
@@ -252,8 +253,8 @@ def add_hardware_io(
 
     return HardwareRobotIoPorts(
         robot_state=robot_state,
-        color_image=images.color_image_output_port(),
-        depth_image=images.depth_image_output_port(),
+        color_image=images.GetOutputPort("color_image"),
+        depth_image=images.GetOutputPort("depth_image"),
         thrust_command=thrust_command,
         data_age=ages.GetOutputPort("data_age"),
         hardware=io,

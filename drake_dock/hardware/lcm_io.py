@@ -1,12 +1,17 @@
 """LCM I/O of the hardware variant: safe decoders, message builders and the LeafSystems around
-Drake's ``LcmSubscriberSystem`` / ``LcmPublisherSystem`` / ``LcmImageArrayToImages``.
+Drake's ``LcmSubscriberSystem`` / ``LcmPublisherSystem``.
 
-Malformed, truncated or implausible messages must never stop the loop. Drake's own C++ decoder
-aborts the process on a truncated ``lcmt_image_array`` (a DRAKE_DEMAND), so every inbound message
-first goes through a Python check here (:class:`SafeLcmSerializer`,
-:class:`SafeImageArraySerializer`, both Drake ``SerializerInterface`` s); a bad one is counted,
-logged and dropped, and the subscriber keeps its previous value. Outbound messages go through
-:class:`LoggingLcmSerializer`, which also writes them to the run's event log.
+Malformed, truncated or implausible messages must never stop the loop, so every inbound message
+is decoded by :class:`SafeLcmSerializer` (a Drake ``SerializerInterface``) in Python; a bad one is
+counted, logged and dropped, and the subscriber keeps its previous value. Outbound messages go
+through :class:`LoggingLcmSerializer`, which also writes them to the run's event log.
+
+RGB-D frames arrive as Drake's ``lcmt_image_array`` (what ``ImageToLcmImageArrayT`` or a camera
+driver publishes) and are decoded here (:func:`decode_image_array`, :class:`RgbdFrameToImages`)
+instead of by Drake's ``LcmImageArrayToImages``, for two measured reasons (Drake 1.51.1): its C++
+deserializer aborts the process (DRAKE_DEMAND, not an exception) on a truncated message, and it
+copies only a quarter of an uncompressed float32 depth image (it copies pixel count, not bytes;
+zlib-compressed depth decodes correctly).
 
 Times: receive stamps are ``time.monotonic()`` [s] (ages are differences of it); message
 timestamps are wall-clock microseconds of the sender.
@@ -22,7 +27,8 @@ import numpy as np
 from drake import lcmt_header, lcmt_image, lcmt_image_array
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.lcm import SerializerInterface, _Serializer_
+from pydrake.systems.lcm import SerializerInterface
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_dock.hardware.event_log import wall_time_us
 from drake_dock.hardware.frames import planar_state_from_odometry
@@ -38,6 +44,11 @@ _COLOR_FORMATS = {
 }
 _DEPTH_CHANNEL_BYTES = {lcmt_image.CHANNEL_TYPE_FLOAT32: 4, lcmt_image.CHANNEL_TYPE_UINT16: 2}
 _MAX_IMAGE_SIDE = 8192
+_RAW_OR_ZLIB = (lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED, lcmt_image.COMPRESSION_METHOD_ZLIB)
+_COMPRESSIONS = _RAW_OR_ZLIB + (
+    lcmt_image.COMPRESSION_METHOD_PNG,
+    lcmt_image.COMPRESSION_METHOD_JPEG,
+)
 
 
 class MalformedMessage(ValueError):
@@ -100,29 +111,24 @@ def _check_image(image: lcmt_image, bytes_per_pixel: int, what: str) -> None:
         raise MalformedMessage(f"{what} image has size {image.width}x{image.height}")
     if image.bigendian:
         raise MalformedMessage(f"{what} image is big-endian")
-    if image.row_stride < image.width * bytes_per_pixel:
-        raise MalformedMessage(f"{what} image row_stride {image.row_stride} too small")
-    expected = image.row_stride * image.height
     if image.size != len(image.data):
         raise MalformedMessage(f"{what} image size field {image.size} != {len(image.data)} bytes")
-    if image.compression_method == lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED:
-        raw_size = len(image.data)
-    elif image.compression_method == lcmt_image.COMPRESSION_METHOD_ZLIB:
-        try:
-            raw_size = len(zlib.decompress(image.data, bufsize=expected))
-        except zlib.error as error:
-            raise MalformedMessage(f"{what} image: zlib data corrupt ({error})") from None
-    else:
-        raise MalformedMessage(
-            f"{what} image compression {image.compression_method} not supported (raw or zlib)"
+    if image.compression_method not in _COMPRESSIONS:
+        raise MalformedMessage(f"{what} image compression {image.compression_method} unknown")
+    if (
+        image.compression_method
+        in (
+            lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED,
+            lcmt_image.COMPRESSION_METHOD_ZLIB,
         )
-    if raw_size != expected:
-        raise MalformedMessage(f"{what} image holds {raw_size} bytes, expected {expected}")
+        and image.row_stride < image.width * bytes_per_pixel
+    ):
+        raise MalformedMessage(f"{what} image row_stride {image.row_stride} too small")
 
 
 def validate_image_array(message: lcmt_image_array, encoded_size: int | None = None) -> None:
-    """Raise MalformedMessage unless the array holds one usable colour and one depth image of the
-    same size (raw or zlib) that Drake's LcmImageArrayToImages can convert without failing."""
+    """Raise MalformedMessage unless the array holds one colour and one depth image of the same
+    size in a supported format (structure only; :func:`decode_image_array` checks the pixels)."""
     if message.num_images != len(message.images):
         raise MalformedMessage("image array num_images does not match its images")
     if encoded_size is not None and len(message.encode()) != encoded_size:
@@ -138,10 +144,87 @@ def validate_image_array(message: lcmt_image_array, encoded_size: int | None = N
         raise MalformedMessage("colour image must be 8-bit")
     if depth.channel_type not in _DEPTH_CHANNEL_BYTES:
         raise MalformedMessage("depth image must be float32 [m] or uint16 [mm]")
+    if depth.compression_method == lcmt_image.COMPRESSION_METHOD_JPEG:
+        raise MalformedMessage("depth image cannot be JPEG")
     _check_image(color, _COLOR_FORMATS[color.pixel_format], "colour")
     _check_image(depth, _DEPTH_CHANNEL_BYTES[depth.channel_type], "depth")
     if (color.width, color.height) != (depth.width, depth.height):
         raise MalformedMessage("colour and depth images differ in size")
+
+
+@dataclass(frozen=True)
+class RgbdFrame:
+    """A decoded RGB-D frame."""
+
+    # (H, W, 4) uint8 RGBA, alpha 255.
+    color_rgba: np.ndarray
+    # (H, W) float32 [m]; 0 = too close, +inf = no return / too far.
+    depth_m: np.ndarray
+    # Sender's header.utime [us].
+    utime: int
+
+
+def _raw_pixels(image: lcmt_image, channels: int, dtype, what: str) -> np.ndarray:
+    """(H, W, channels) array of a raw or zlib image (row padding removed)."""
+    data = image.data
+    if image.compression_method == lcmt_image.COMPRESSION_METHOD_ZLIB:
+        try:
+            data = zlib.decompress(data)
+        except zlib.error as error:
+            raise MalformedMessage(f"{what} image: zlib data corrupt ({error})") from None
+    if len(data) != image.row_stride * image.height:
+        raise MalformedMessage(
+            f"{what} image holds {len(data)} bytes, expected {image.row_stride * image.height}"
+        )
+    row_bytes = image.width * channels * np.dtype(dtype).itemsize
+    rows = np.frombuffer(data, np.uint8).reshape(image.height, image.row_stride)[:, :row_bytes]
+    return np.ascontiguousarray(rows).view(dtype).reshape(image.height, image.width, channels)
+
+
+def _encoded_pixels(image: lcmt_image, flags: int, what: str) -> np.ndarray:
+    import cv2
+
+    decoded = cv2.imdecode(np.frombuffer(image.data, np.uint8), flags)
+    if decoded is None:
+        raise MalformedMessage(f"{what} image: PNG/JPEG data corrupt")
+    if decoded.shape[:2] != (image.height, image.width):
+        raise MalformedMessage(f"{what} image: encoded size {decoded.shape[:2]} != header")
+    return decoded
+
+
+def decode_image_array(message: lcmt_image_array) -> RgbdFrame:
+    """The colour and depth images of an ``lcmt_image_array`` (raw, zlib, PNG or JPEG colour;
+    raw, zlib or PNG depth), or MalformedMessage."""
+    validate_image_array(message)
+    color = next(im for im in message.images if im.pixel_format in _COLOR_FORMATS)
+    depth = next(im for im in message.images if im.pixel_format == lcmt_image.PIXEL_FORMAT_DEPTH)
+    channels = _COLOR_FORMATS[color.pixel_format]
+    if color.compression_method in _RAW_OR_ZLIB:
+        pixels = _raw_pixels(color, channels, np.uint8, "colour")
+        bgr = color.pixel_format in (lcmt_image.PIXEL_FORMAT_BGR, lcmt_image.PIXEL_FORMAT_BGRA)
+    else:
+        import cv2
+
+        pixels = _encoded_pixels(color, cv2.IMREAD_COLOR, "colour")  # BGR
+        bgr, channels = True, 3
+    rgba = np.empty(pixels.shape[:2] + (4,), np.uint8)
+    rgba[..., :3] = pixels[..., 2::-1] if bgr else pixels[..., :3]
+    rgba[..., 3] = pixels[..., 3] if channels == 4 else 255
+    if depth.compression_method in _RAW_OR_ZLIB:
+        dtype = np.float32 if depth.channel_type == lcmt_image.CHANNEL_TYPE_FLOAT32 else np.uint16
+        values = _raw_pixels(depth, 1, dtype, "depth")[..., 0]
+    else:
+        import cv2
+
+        values = _encoded_pixels(depth, cv2.IMREAD_UNCHANGED, "depth")
+        if values.ndim != 2:
+            raise MalformedMessage("depth PNG is not single-channel")
+    if values.dtype == np.uint16:
+        depth_m = values.astype(np.float32) / 1000.0
+        depth_m[values == np.iinfo(np.uint16).max] = np.inf
+    else:
+        depth_m = values.astype(np.float32, copy=True)
+    return RgbdFrame(rgba, depth_m, int(message.header.utime))
 
 
 class _ChannelBook:
@@ -172,13 +255,16 @@ class _ChannelBook:
 class SafeLcmSerializer(SerializerInterface):
     """Serializer of a Python LCM type whose Deserialize validates and never raises.
 
-    The abstract value is a :class:`ReceivedMessage`; a malformed message leaves it unchanged.
+    The abstract value is a :class:`ReceivedMessage` holding the message, or ``convert(message)``
+    when ``convert`` is given; ``validate`` and ``convert`` raise on unusable content. A
+    malformed message leaves the value unchanged.
     """
 
-    def __init__(self, lcm_type, channel: str, validate=None, on_malformed=None):
+    def __init__(self, lcm_type, channel: str, validate=None, on_malformed=None, convert=None):
         SerializerInterface.__init__(self)
         self._type = lcm_type
         self._validate = validate
+        self._convert = convert
         self.book = _ChannelBook(channel, on_malformed)
 
     @property
@@ -192,9 +278,14 @@ class SafeLcmSerializer(SerializerInterface):
         stats = self.book.stats
         stats.decoded += 1
         try:
-            message = self._type.decode(bytes(message_bytes))
+            data = bytes(message_bytes)
+            message = self._type.decode(data)
+            if len(message.encode()) != len(data):
+                raise MalformedMessage("message has trailing bytes")
             if self._validate is not None:
                 self._validate(message)
+            if self._convert is not None:
+                message = self._convert(message)
         except Exception as error:  # noqa: BLE001 - struct.error, ValueError, MalformedMessage
             self.book.malformed(error)
             return
@@ -205,43 +296,6 @@ class SafeLcmSerializer(SerializerInterface):
 
     def Serialize(self, abstract_value):
         return abstract_value.get_value().message.encode()
-
-
-class SafeImageArraySerializer(SerializerInterface):
-    """Serializer of Drake's C++ ``lcmt_image_array`` (for ``LcmImageArrayToImages``) that checks
-    every message in Python first; a malformed one is counted and dropped."""
-
-    def __init__(self, channel: str, on_malformed=None):
-        SerializerInterface.__init__(self)
-        self._cpp = _Serializer_[lcmt_image_array]()
-        self.book = _ChannelBook(channel, on_malformed)
-        # Sender's header.utime of the newest accepted frame [us].
-        self.last_header_utime = -1
-
-    @property
-    def stats(self) -> MessageStats:
-        return self.book.stats
-
-    def CreateDefaultValue(self):
-        return self._cpp.CreateDefaultValue()
-
-    def Deserialize(self, message_bytes, abstract_value):
-        stats = self.book.stats
-        stats.decoded += 1
-        data = bytes(message_bytes)
-        try:
-            message = lcmt_image_array.decode(data)
-            validate_image_array(message, encoded_size=len(data))
-            self._cpp.Deserialize(data, abstract_value)
-        except Exception as error:  # noqa: BLE001
-            self.book.malformed(error)
-            return
-        stats.accepted += 1
-        stats.last_accept_time = time.monotonic()
-        self.last_header_utime = int(message.header.utime)
-
-    def Serialize(self, abstract_value):
-        return self._cpp.Serialize(abstract_value)
 
 
 class LoggingLcmSerializer(SerializerInterface):
@@ -370,6 +424,67 @@ class OdometryToRobotState(LeafSystem):
             output.SetFromVector(np.zeros(6))
         else:
             output.SetFromVector(planar_state_from_odometry_message(received.message))
+
+
+def rgbd_serializer(channel: str, on_malformed=None) -> SafeLcmSerializer:
+    """Safe decoder of ``lcmt_image_array`` frames into :class:`RgbdFrame` values."""
+    return SafeLcmSerializer(lcmt_image_array, channel, None, on_malformed, decode_image_array)
+
+
+class RgbdFrameToImages(LeafSystem):
+    """Drake images of the newest decoded RGB-D frame.
+
+    .. pydrake_system::
+
+        name: RgbdFrameToImages
+        input_ports:
+        - rgbd_frame (ReceivedMessage of RgbdFrame)
+        output_ports:
+        - color_image (ImageRgba8U)
+        - depth_image (ImageDepth32F)
+
+    Before the first frame both images have the camera's size, colour black and depth +inf
+    (no return). Outputs are recomputed only when a new frame arrives.
+    """
+
+    def __init__(self, width: int, height: int):
+        super().__init__()
+        self._frame = self.DeclareAbstractInputPort(
+            "rgbd_frame", AbstractValue.Make(ReceivedMessage(None, -math.inf, 0))
+        )
+        ticket = {self.input_port_ticket(self._frame.get_index())}
+        self.DeclareAbstractOutputPort(
+            "color_image",
+            lambda: AbstractValue.Make(ImageRgba8U(width, height)),
+            self._calc_color,
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareAbstractOutputPort(
+            "depth_image",
+            lambda: AbstractValue.Make(ImageDepth32F(width, height, np.inf)),
+            self._calc_depth,
+            prerequisites_of_calc=ticket,
+        )
+
+    def _calc_color(self, context, output):
+        frame = self._frame.Eval(context).message
+        if frame is None:
+            return
+        image = output.get_mutable_value()
+        height, width = frame.color_rgba.shape[:2]
+        if (image.width(), image.height()) != (width, height):
+            image.resize(width, height)
+        image.mutable_data[:] = frame.color_rgba
+
+    def _calc_depth(self, context, output):
+        frame = self._frame.Eval(context).message
+        if frame is None:
+            return
+        image = output.get_mutable_value()
+        height, width = frame.depth_m.shape
+        if (image.width(), image.height()) != (width, height):
+            image.resize(width, height)
+        image.mutable_data[..., 0] = frame.depth_m
 
 
 class DataAgeMonitor(LeafSystem):

@@ -61,15 +61,25 @@ def normalized_wrench_controls(u: np.ndarray, params: VehicleParams) -> np.ndarr
 
 
 def command_from_normalized_wrench(controls, params: VehicleParams) -> np.ndarray:
-    """u (4) that produces the planar part of a group-0 wrench (minimum-norm, then clipped).
+    """u in [-1, 1]^4 that produces the planar part of a group-0 wrench.
 
-    Inverse of :func:`normalized_wrench_controls` for every wrench it produces (A has full row
-    rank, so A pinv(A) = I); what the emulator, standing in for the autopilot's allocator, uses.
+    What the emulator, standing in for the autopilot's allocator, uses. A (3x4) has full row rank
+    and a 1-D null space n, so the solutions are u = pinv(A) w + t n; t is chosen closest to 0
+    with every entry in [-1, 1]. For every wrench that :func:`normalized_wrench_controls` produces
+    such a t exists and the wrench is reproduced exactly; otherwise the result is clipped.
     """
     c = np.asarray(controls, dtype=float).reshape(-1)
     wrench = np.array([c[3], -c[4], -c[2]]) * wrench_maxima(params)
-    u = np.linalg.pinv(_allocation_matrix(params)) @ wrench
-    return np.clip(u, -1.0, 1.0)
+    A = _allocation_matrix(params)
+    u0 = np.linalg.pinv(A) @ wrench
+    n = np.linalg.svd(A)[2][-1]
+    lo, hi = -np.inf, np.inf
+    for ui, ni in zip(u0, n):
+        if abs(ni) > 1e-12:
+            a, b = sorted(((-1.0 - ui) / ni, (1.0 - ui) / ni))
+            lo, hi = max(lo, a), min(hi, b)
+    t = 0.0 if lo > hi else float(np.clip(0.0, lo, hi))
+    return np.clip(u0 + t * n, -1.0, 1.0)
 
 
 def parse_udp_url(url: str) -> tuple[str, str, int]:

@@ -16,6 +16,7 @@ from drake import lcmt_image_array
 from drake_dock.config.hardware import LcmConfig
 from drake_dock.hardware.event_log import MAVLINK_RX_CHANNEL, MAVLINK_TX_CHANNEL, read_events
 from drake_dock.hardware.lcm_io import (
+    decode_image_array,
     validate_image_array,
     validate_odometry,
     validate_thrust_command,
@@ -70,6 +71,7 @@ def analyze_log(path: str | Path, channels: LcmConfig | None = None) -> dict:
             elif channel == channels.rgbd_channel:
                 image_array = lcmt_image_array.decode(data)
                 validate_image_array(image_array, encoded_size=len(data))
+                decode_image_array(image_array)
             elif channel == channels.thrust_channel:
                 message = thrust_command_t.decode(data)
                 validate_thrust_command(message)

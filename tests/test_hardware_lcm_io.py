@@ -1,0 +1,335 @@
+"""LCM I/O of the hardware side through its ports (in-process ``memq://`` LCM, no network):
+safe decoders, the command gate, the assembled robot side, its port contract, logs and replay."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from drake import lcmt_image, lcmt_image_array
+from pydrake.common.value import AbstractValue
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from drake_dock.config.hardware import HardwareSafetyConfig
+from drake_dock.hardware.event_log import HardwareLog
+from drake_dock.hardware.hardware_io import add_hardware_io, configure_hardware_simulator
+from drake_dock.hardware.lcm_io import (
+    OdometryToRobotState,
+    ReceivedMessage,
+    RgbdFrameToImages,
+    SafeLcmSerializer,
+    StatusEncoder,
+    ThrustCommandEncoder,
+    make_image_array,
+    make_odometry_message,
+    rgbd_serializer,
+    validate_odometry,
+)
+from drake_dock.hardware.lcmtypes.drake_dock_lcm import odometry_t, status_t, thrust_command_t
+from drake_dock.hardware.replay import analyze_log
+from drake_dock.hardware.safety import CommandGate
+from drake_dock.io_ports import RobotIoPorts
+from drake_dock.scenario import Scenario
+
+RNG = np.random.default_rng(3)
+
+
+def _frame(width=16, height=12):
+    color = RNG.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    depth = RNG.uniform(0.5, 4.0, (height, width)).astype(np.float32)
+    return color, depth
+
+
+# ---------------------------------------------------------------------------- decoders
+
+
+def test_safe_odometry_serializer_counts_and_drops_malformed():
+    serializer = SafeLcmSerializer(odometry_t, "ODO", validate_odometry)
+    value = serializer.CreateDefaultValue()
+    good = make_odometry_message([1.0, -2.0, 0.5, 0.1, 0.2, 0.3], sequence=7).encode()
+    serializer.Deserialize(good, value)
+    first = value.get_value()
+    assert first.message.sequence == 7 and first.count == 1
+    assert time.monotonic() - first.receive_time < 1.0
+
+    nan_message = make_odometry_message([np.nan, 0, 0, 0, 0, 0], sequence=8)
+    bad_quaternion = make_odometry_message([0, 0, 0, 0, 0, 0], sequence=9)
+    bad_quaternion.orientation_wxyz = [2.0, 0.0, 0.0, 0.0]
+    wrong_type = thrust_command_t().encode()
+    malformed = (
+        b"",
+        b"\x00" * 5,
+        good[:-3],
+        good + b"xy",
+        nan_message.encode(),
+        bad_quaternion.encode(),
+        wrong_type,
+    )
+    for bad in malformed:
+        serializer.Deserialize(bad, value)
+    assert value.get_value() is first, "a malformed message must leave the value unchanged"
+    assert serializer.stats.accepted == 1 and serializer.stats.malformed == len(malformed)
+    serializer.Deserialize(good, value)
+    assert value.get_value().count == 2
+
+
+def test_rgbd_decoder_formats_and_malformed_frames_through_ports():
+    """Good frames (raw, zlib, BGR, uint16 depth, PNG) reach RgbdFrameToImages intact; truncated or
+    inconsistent ones are counted and dropped, and the images keep the last good frame."""
+    import cv2
+
+    serializer = rgbd_serializer("RGBD")
+    value = serializer.CreateDefaultValue()
+    to_images = RgbdFrameToImages(16, 12)
+    context = to_images.CreateDefaultContext()
+    port = to_images.GetInputPort("rgbd_frame")
+    port.FixValue(context, value.get_value())
+    assert np.all(np.isinf(to_images.GetOutputPort("depth_image").Eval(context).data))
+
+    def decoded(data: bytes):
+        serializer.Deserialize(data, value)
+        port.FixValue(context, value.get_value())
+        rgba = to_images.GetOutputPort("color_image").Eval(context).data
+        depth = to_images.GetOutputPort("depth_image").Eval(context).data[..., 0]
+        return rgba, depth
+
+    for compress in (False, True):
+        color, depth = _frame()
+        rgba, got_depth = decoded(make_image_array(color, depth, compress=compress).encode())
+        np.testing.assert_array_equal(rgba[..., :3], color)
+        assert np.all(rgba[..., 3] == 255)
+        np.testing.assert_array_equal(got_depth, depth)
+
+    # BGR colour, uint16 depth in mm with 65535 = no return, PNG-compressed colour.
+    color, depth = _frame()
+    message = make_image_array(color[..., ::-1], depth)
+    message.images[0].pixel_format = lcmt_image.PIXEL_FORMAT_BGR
+    depth_mm = (depth * 1000).astype(np.uint16)
+    depth_mm[0, 0] = 65535
+    message.images[1].channel_type = lcmt_image.CHANNEL_TYPE_UINT16
+    message.images[1].row_stride = 16 * 2
+    message.images[1].data = depth_mm.tobytes()
+    message.images[1].size = len(message.images[1].data)
+    rgba, got_depth = decoded(message.encode())
+    np.testing.assert_array_equal(rgba[..., :3], color)
+    np.testing.assert_allclose(got_depth[0, 1:], depth_mm[0, 1:] / 1000.0, rtol=1e-6)
+    assert np.isinf(got_depth[0, 0])
+    message = make_image_array(color, depth)
+    message.images[0].data = cv2.imencode(".png", color[..., ::-1])[1].tobytes()
+    message.images[0].size = len(message.images[0].data)
+    message.images[0].compression_method = lcmt_image.COMPRESSION_METHOD_PNG
+    rgba, _ = decoded(message.encode())
+    np.testing.assert_array_equal(rgba[..., :3], color)
+    assert serializer.stats.accepted == 4
+
+    good = make_image_array(*_frame()).encode()
+    wrong_size = make_image_array(*_frame())
+    wrong_size.images[1].width = 8
+    short_data = make_image_array(*_frame())
+    short_data.images[0].data = short_data.images[0].data[:-4]
+    short_data.images[0].size -= 4
+    no_depth = make_image_array(*_frame())
+    no_depth.images = no_depth.images[:1]
+    no_depth.num_images = 1
+    bad_zlib = make_image_array(*_frame(), compress=True)
+    bad_zlib.images[1].data = b"not zlib" + bad_zlib.images[1].data[8:]
+    bad_png = make_image_array(*_frame())
+    bad_png.images[0].compression_method = lcmt_image.COMPRESSION_METHOD_PNG
+    malformed = [
+        good[:-1],
+        good[: len(good) // 2],
+        good + b"\x00\x01",
+        b"\xff" * 3,
+        wrong_size.encode(),
+        short_data.encode(),
+        no_depth.encode(),
+        bad_zlib.encode(),
+        bad_png.encode(),
+    ]
+    last_rgba, last_depth = (a.copy() for a in decoded(good))
+    for data in malformed:
+        rgba, got_depth = decoded(data)
+    assert serializer.stats.malformed == len(malformed)
+    assert serializer.stats.accepted == 5
+    np.testing.assert_array_equal(rgba, last_rgba)
+    np.testing.assert_array_equal(got_depth, last_depth)
+    assert isinstance(lcmt_image_array.decode(good), lcmt_image_array)
+
+
+# ---------------------------------------------------------------------------- gate
+
+
+def test_command_gate_reasons_in_priority_order():
+    safety = HardwareSafetyConfig(max_odometry_age_s=0.2, max_camera_age_s=0.5)
+    gate = CommandGate(safety, armed=False)
+    u = np.array([0.5, -2.0, 0.1, 0.0])
+    assert gate.decide(u, 0.0, 0.0).reason == "not_armed"
+    gate.arm()
+    decision = gate.decide(u, 0.0, 0.0)
+    assert not decision.zeroed
+    np.testing.assert_array_equal(decision.u, [0.5, -1.0, 0.1, 0.0])  # saturated
+    assert gate.decide(u, 0.0, 0.0, link_ok=False).reason == "link_loss"
+    assert gate.decide(u, 0.21, 0.0).reason == "stale_odometry"
+    assert gate.decide(u, math.nan, 0.0).reason == "stale_odometry"
+    assert gate.decide(u, math.inf, 0.0).reason == "stale_odometry"
+    assert gate.decide(u, 0.1, 0.6).reason == "stale_camera"
+    assert gate.decide([np.nan, 0, 0, 0], 0.1, 0.1).reason == "invalid_command"
+    now = time.monotonic()
+    gate.note_malformed(now)
+    assert gate.decide(u, 0.1, 0.1, now=now + 0.1).reason == "malformed_message"
+    assert not gate.decide(u, 0.1, 0.1, now=now + 0.3).zeroed
+    for reason in ("stale_odometry", "stale_camera"):
+        decision = gate.decide(u, 1.0 if reason == "stale_odometry" else 0.0, 1.0)
+        np.testing.assert_array_equal(decision.u, np.zeros(4))
+    safety.require_camera = False
+    assert not gate.decide(u, 0.1, math.inf, now=now + 1.0).zeroed
+
+
+# ---------------------------------------------------------------------------- systems
+
+
+def test_odometry_to_robot_state_and_thrust_encoder_through_ports():
+    to_state = OdometryToRobotState()
+    context = to_state.CreateDefaultContext()
+    port = to_state.GetInputPort("odometry")
+    port.FixValue(context, ReceivedMessage(None, -math.inf, 0))
+    np.testing.assert_array_equal(to_state.GetOutputPort("robot_state").Eval(context), np.zeros(6))
+    x6 = [0.3, -0.4, 2.9, 0.05, -0.02, 0.1]
+    message = make_odometry_message(x6, sequence=42, timestamp_us=123456)
+    port.FixValue(context, ReceivedMessage(message, time.monotonic(), 1))
+    np.testing.assert_allclose(to_state.GetOutputPort("robot_state").Eval(context), x6, atol=1e-12)
+
+    gate = CommandGate(HardwareSafetyConfig(), armed=True)
+    encoder = ThrustCommandEncoder(gate)
+    ctx = encoder.CreateDefaultContext()
+    encoder.GetInputPort("thrust_command").FixValue(ctx, [0.1, 0.2, -0.3, 0.4])
+    encoder.GetInputPort("data_age").FixValue(ctx, [0.01, 0.02])
+    encoder.GetInputPort("odometry").FixValue(ctx, ReceivedMessage(message, time.monotonic(), 1))
+    out = encoder.GetOutputPort("message").Eval(ctx)
+    assert (out.odometry_sequence, out.odometry_timestamp_us) == (42, 123456)
+    np.testing.assert_allclose(out.u, [0.1, 0.2, -0.3, 0.4])
+    assert not out.zeroed and out.reason == ""
+    encoder.GetInputPort("data_age").FixValue(ctx, [1.0, 0.02])
+    out = encoder.GetOutputPort("message").Eval(ctx)
+    assert out.zeroed and out.reason == "stale_odometry" and list(out.u) == [0.0] * 4
+    np.testing.assert_array_equal(encoder.GetOutputPort("safe_command").Eval(ctx), np.zeros(4))
+
+    status = StatusEncoder(gate, lambda: 5)
+    sctx = status.CreateDefaultContext()
+    status.GetInputPort("data_age").FixValue(sctx, [0.1, 0.2])
+    message = status.GetOutputPort("message").Eval(sctx)
+    assert message.phase == "" and math.isnan(message.weight_pbvs)
+    assert message.malformed_messages == 5 and message.odometry_age_s == pytest.approx(0.1)
+    status.GetInputPort("phase").FixValue(sctx, AbstractValue.Make("DOCK"))
+    status.GetInputPort("weights").FixValue(sctx, [0.3, 0.7])
+    message = status.GetOutputPort("message").Eval(sctx)
+    assert message.phase == "DOCK" and message.weight_ibvs == pytest.approx(0.7)
+    assert isinstance(status_t.decode(message.encode()), status_t)
+
+
+# ---------------------------------------------------------------------------- assembled side
+
+
+def _lcm_robot_side(log_path=None, u=(0.5, 0.2, 0.0, -0.1)):
+    scenario = Scenario(io="lcm")
+    drake_lcm = DrakeLcm("memq://")
+    builder = DiagramBuilder()
+    log = HardwareLog(log_path) if log_path else None
+    ports = add_hardware_io(builder, scenario, drake_lcm=drake_lcm, log=log)
+    source = builder.AddSystem(ConstantVectorSource(list(u)))
+    builder.Connect(source.get_output_port(), ports.thrust_command)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    configure_hardware_simulator(simulator)
+    sent = []
+    drake_lcm.Subscribe(
+        scenario.lcm.thrust_channel,
+        lambda data: sent.append((time.monotonic(), thrust_command_t.decode(data))),
+    )
+    simulator.Initialize()
+    return scenario, drake_lcm, ports, simulator, sent
+
+
+def test_hardware_ports_match_robot_io_ports_contract():
+    """Same fields, vector sizes and image types as the simulated robot side."""
+    from drake_dock.sim_io import add_simulated_robot
+
+    _, _, hardware, simulator, _ = _lcm_robot_side()
+    sim_builder = DiagramBuilder()
+    simulated = add_simulated_robot(sim_builder, Scenario()).ports
+    assert isinstance(hardware, RobotIoPorts)
+    for name in ("robot_state", "color_image", "depth_image", "thrust_command", "data_age"):
+        port = getattr(hardware, name)
+        assert port is not None, name
+        sim_port = getattr(simulated, name)
+        if sim_port is None:  # data_age: zeros in simulation, real ages on hardware
+            assert port.size() == 2
+            continue
+        assert port.get_data_type() == sim_port.get_data_type(), name
+        if port.get_data_type().name == "kVectorValued":
+            assert port.size() == sim_port.size(), name
+        else:
+            assert type(port.Allocate().get_value()) is type(sim_port.Allocate().get_value())
+    assert hardware.robot_state.size() == 6 and hardware.thrust_command.size() == 4
+    assert isinstance(hardware.color_image.Allocate().get_value(), ImageRgba8U)
+    assert isinstance(hardware.depth_image.Allocate().get_value(), ImageDepth32F)
+
+
+def test_lcm_robot_side_stale_data_and_malformed_messages_zero_the_command(tmp_path):
+    log_path = tmp_path / "run.lcmlog"
+    scenario, drake_lcm, ports, simulator, sent = _lcm_robot_side(log_path)
+    channels = scenario.lcm
+    context = simulator.get_mutable_context()
+    io = ports.hardware
+    t_stop = None
+    n_odometry = 0
+    for k in range(60):  # 1.2 s paced to wall clock: data for 0.6 s, then silence
+        t = context.get_time()
+        if k < 30:
+            drake_lcm.Publish(
+                channels.odometry_channel,
+                make_odometry_message([1, 2, 0.3, 0, 0, 0], sequence=k).encode(),
+            )
+            n_odometry += 1
+            if k % 3 == 0:
+                drake_lcm.Publish(channels.rgbd_channel, make_image_array(*_frame()).encode())
+            if k == 15:
+                drake_lcm.Publish(channels.odometry_channel, b"\x01garbage")
+        elif t_stop is None:
+            t_stop = time.monotonic()
+        simulator.AdvanceTo(t + 0.02)
+    drake_lcm.HandleSubscriptions(0)  # deliver the last publication to our own subscriber
+    state = ports.robot_state.Eval(ports.robot_state.get_system().GetMyContextFromRoot(context))
+    np.testing.assert_allclose(state, [1, 2, 0.3, 0, 0, 0], atol=1e-12)
+    age = ports.data_age.Eval(ports.data_age.get_system().GetMyContextFromRoot(context))
+    assert age[0] > 0.4 and age[1] > 0.4  # silent for ~0.6 s
+    io.close()
+
+    reasons = [m.reason for _, m in sent]
+    live = [m for t, m in sent if t_stop is None or t < t_stop]
+    assert any(not m.zeroed and m.u[0] == pytest.approx(0.5) for m in live), reasons
+    assert "malformed_message" in reasons
+    assert io.odometry_serializer.stats.malformed == 1
+    # After the data stop, every command later than 0.5 s is zero (stale_odometry at 0.25 s).
+    late = [m for t, m in sent if t > t_stop + 0.5]
+    assert late and all(m.zeroed and list(m.u) == [0.0] * 4 for m in late)
+    first_zero = min(t for t, m in sent if t > t_stop and m.reason == "stale_odometry")
+    assert first_zero - t_stop < 0.5
+
+    report = analyze_log(log_path, channels)
+    assert report["channels"][channels.odometry_channel]["count"] == n_odometry + 1
+    assert report["channels"][channels.odometry_channel]["malformed"] == 1
+    assert report["channels"][channels.thrust_channel]["count"] == len(sent)
+    assert report["zero_reasons"].get("stale_odometry", 0) == sum(
+        m.reason == "stale_odometry" for _, m in sent
+    )
+    latency = report["command_latency"]
+    assert latency["n"] > 5
+    # The command goes out at the next 50 Hz tick after the odometry was taken in.
+    assert 0.0 <= latency["median_ms"] <= 1e3 / scenario.hardware.command_rate_hz + 5.0
+    echoed = {m.odometry_sequence for _, m in sent}
+    assert latency["n"] == len(echoed & set(range(30)))
