@@ -35,6 +35,7 @@ from drake_dock.control.ocp import (
     OcpData,
     fov_cone,
     hybrid_weight_diagonals,
+    ocp_cost,
     stage_errors,
     velocity_limits,
 )
@@ -135,6 +136,18 @@ class MpvsRti:
             [2 * F / m, 2 * F / m, 4 * F * vehicle.lever_arm_m / vehicle.inertia_kg_m2[2]]
         )
         self.R = np.tile(np.asarray(cfg.r_diag, dtype=float), N)
+        self.step_sizes = (1.0, 0.5, 0.25, 0.125)
+        self.last_step_size = 1.0
+        self._warm_up()
+
+    def _warm_up(self):
+        """One throw-away solve so one-time costs (JIT, solver set-up) are not in the first tick."""
+        z0 = np.zeros(NZ)
+        z0[0] = 1.0
+        z0[6:14] = np.tile([self.K[0, 2], self.K[1, 2]], 4)
+        z0[14:] = 1.0
+        data = OcpData(z0=z0, reference=np.zeros(6), s_star=z0[6:14].copy())
+        self.solve(data, np.zeros((self.N, NU)))
 
     # ------------------------------------------------------------------------------------------
     def linearize(self, z0: np.ndarray, U_guess: np.ndarray):
@@ -187,6 +200,40 @@ class MpvsRti:
         self.lin.UpdateCoefficients(A, lb, ub)
         return Zb, G
 
+    def _slacks(self, Z, data: OcpData) -> np.ndarray:
+        if data.fov_target_xy is None:
+            return np.zeros(Z.shape[0])
+        g, _ = fov_cone(Z[:, :6], data.fov_target_xy, np.radians(self.cfg.fov_half_angle_deg))
+        return np.maximum(g, 0.0)
+
+    def merit(self, data: OcpData, U: np.ndarray):
+        """Nonlinear cost (5.19) of a plan with its exact FOV slacks: (cost, Z)."""
+        Z = rk4_rollout_fast(
+            data.z0, U, self.dt, self.vehicle, self.K, self.cfg.propagate_depths, jacobians=False
+        )
+        if not np.all(np.isfinite(Z)):
+            return np.inf, Z
+        return ocp_cost(Z, U, self._slacks(Z, data), data, self.cfg), Z
+
+    def _line_search(self, data: OcpData, U_guess, dU):
+        """Backtracking on the nonlinear merit along the QP step (globalises the Gauss-Newton
+        step; the full step is taken whenever it does not increase the merit)."""
+        J0, Z0 = self.merit(data, U_guess)
+        best = (J0, U_guess, Z0, 0.0)
+        for alpha in self.step_sizes:
+            U = np.clip(U_guess + alpha * dU, -1.0, 1.0)
+            J, Z = self.merit(data, U)
+            if J <= J0:
+                return U, Z, J, alpha
+            if J < best[0]:
+                best = (J, U, Z, alpha)
+        J, U, Z, alpha = best
+        if alpha == 0.0:  # no decrease at all: take the smallest step (the model is local)
+            U = np.clip(U_guess + self.step_sizes[-1] * dU, -1.0, 1.0)
+            J, Z = self.merit(data, U)
+            alpha = self.step_sizes[-1]
+        return U, Z, J, alpha
+
     def solve(self, data: OcpData, U_guess: np.ndarray) -> OcpSolution:
         """One SQP step from U_guess (the shifted previous plan) at the measured state data.z0."""
         t0 = time.perf_counter()
@@ -199,17 +246,21 @@ class MpvsRti:
         sol = result.GetSolution(self.vars) if ok else np.full(self.nv, np.nan)
         ok = ok and bool(np.all(np.isfinite(sol)))
         if ok:
-            U = np.clip(U_guess + sol[: self.nu].reshape(self.N, NU), -1.0, 1.0)
-            zeta = np.maximum(sol[self.nu :], 0.0)
+            U, Z, cost, alpha = self._line_search(data, U_guess, sol[: self.nu].reshape(self.N, NU))
         else:
-            U = U_guess
-            zeta = np.zeros(self.N + 1)
-        Z = rk4_rollout_fast(
-            data.z0, U, self.dt, self.vehicle, self.K, self.cfg.propagate_depths, jacobians=False
-        )
-        from drake_dock.control.ocp import ocp_cost
-
-        cost = ocp_cost(Z, U, zeta, data, self.cfg) if ok else float("nan")
+            U, alpha = U_guess, 0.0
+            Z = rk4_rollout_fast(
+                data.z0,
+                U,
+                self.dt,
+                self.vehicle,
+                self.K,
+                self.cfg.propagate_depths,
+                jacobians=False,
+            )
+            cost = float("nan")
+        zeta = self._slacks(Z, data)
+        self.last_step_size = alpha
         t3 = time.perf_counter()
         status = result.get_solution_result().name
         return OcpSolution(
