@@ -23,6 +23,9 @@ class BlobDetectorConfig:
     # Accepted ratio of the contour's area to that of its moment ellipse [-] (1 = perfect ellipse).
     min_ellipse_fill: float = 0.8
     max_ellipse_fill: float = 1.2
+    # Maximum RMS deviation of the outline from its moment ellipse, in ellipse radii, on top of
+    # half a pixel's worth (0.5 / minor axis) [-]; a square scores 0.22.
+    max_ellipse_deviation: float = 0.07
     # Blobs at least this large [px, semi-major axis] must show their light centre as a hole.
     min_radius_for_centre_px: float = 3.5
     # Accepted (light-centre area) / (disk area) ratio: the model's (7/18)^2 = 0.15 with the
@@ -40,6 +43,9 @@ class BlobDetectorConfig:
     max_candidates: int = 8
     # Layout fit: maximum RMS reprojection error of an accepted correspondence [px].
     max_layout_residual_px: float = 4.0
+    # Layout fit: only try assignments whose blobs run left to right in the order of the
+    # fiducials along the face (exact for the upright camera the fit assumes; 6-24x fewer fits).
+    upright_order_prior: bool = True
     # Layout fit: the runner-up correspondence must be worse by this factor (else ambiguous) [-].
     ambiguity_ratio: float = 3.0
     # Accepted ratio of a blob's measured to its predicted semi-major axis [-].

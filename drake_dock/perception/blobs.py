@@ -108,6 +108,21 @@ def _ellipse_axes(m: dict) -> tuple[float, float, np.ndarray]:
     return 2.0 * np.sqrt(mean + spread), 2.0 * np.sqrt(max(mean - spread, 0.0)), c
 
 
+def ellipse_deviation(contour: np.ndarray, moments: dict) -> float:
+    """RMS of (Mahalanobis radius - 1) of the contour's vertices about its moment ellipse: 0 for
+    an ellipse, 0.22 for a square (whose area and moments match an ellipse's closely)."""
+    area = moments["m00"]
+    cov = np.array([[moments["mu20"], moments["mu11"]], [moments["mu11"], moments["mu02"]]]) / area
+    centre = np.array([moments["m10"], moments["m01"]]) / area
+    d = contour.reshape(-1, 2) - centre
+    try:
+        cov_inv = np.linalg.inv(cov)
+    except np.linalg.LinAlgError:
+        return np.inf
+    r = 0.5 * np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", d, cov_inv, d), 0.0))
+    return float(np.sqrt(np.mean((r - 1.0) ** 2)))
+
+
 def detect_blob_candidates(
     rgb: np.ndarray, config: BlobDetectorConfig | None = None
 ) -> list[BlobCandidate]:
@@ -151,6 +166,7 @@ def _scan_contours(contours, hierarchy, mask, value, rgb, config, scored, retry)
             and config.min_radius_px <= major <= config.max_radius_px
             and minor >= config.min_axis_ratio * major
             and config.min_ellipse_fill <= fill <= config.max_ellipse_fill
+            and ellipse_deviation(contour, moments) <= config.max_ellipse_deviation + 0.5 / minor
         )
         if not shaped:
             if retry and hierarchy[i][2] != -1:
@@ -434,6 +450,19 @@ def _residual(params, P_S, hc, target):
     return np.concatenate([xh, yh], axis=1) - target
 
 
+def _left_to_right(u: np.ndarray, cand: np.ndarray, y_S: np.ndarray, fid: np.ndarray):
+    """Rows whose candidates run left to right (u) in the order of their fiducials' y in S.
+
+    For an upright camera in front of the face, u = fx X/Z + cx is monotonic in y_S along the
+    face (the vertical does not enter), so no other assignment can fit the upright model; this
+    only skips fits that would fail."""
+    uc, yf = u[cand], y_S[fid]
+    keep = np.ones(len(cand), dtype=bool)
+    for i, j in itertools.combinations(range(cand.shape[1]), 2):
+        keep &= (uc[:, i] - uc[:, j]) * (yf[:, i] - yf[:, j]) > 0
+    return keep
+
+
 def _conflicts(cand_a, fid_a, cand_rows, fid_rows) -> np.ndarray:
     """Rows whose assignment disagrees with (cand_a -> fid_a) on a shared candidate or fiducial."""
     fid_of = np.full(int(cand_rows.max()) + 1, -2)
@@ -468,6 +497,11 @@ def match_by_layout(
         if m < k:
             continue
         cand, fid = _assignments(m, k)
+        if config.upright_order_prior:
+            keep = _left_to_right(uv[:, 0], cand, P_model[:, 1], fid)
+            cand, fid = cand[keep], fid[keep]
+            if not len(cand):
+                continue
         params, rms = fit_upright_camera(
             xy_all[cand], P_model[fid], hc, refine_below=10.0 * threshold
         )
