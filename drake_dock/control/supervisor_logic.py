@@ -199,6 +199,11 @@ class SupervisorLogic:
             self.reference = np.concatenate([x6[:3], np.zeros(3)])
             if inp.station_xy_yaw is not None:
                 self._enter(Phase.ALIGN, t)
+                st = np.asarray(inp.station_xy_yaw, dtype=float)
+                self.reference = np.concatenate(
+                    [aligned_pose_W(st, cfg.align_standoff_m), np.zeros(3)]
+                )
+            return self.phase  # one transition per step
         st = self.last_station
         if st is None:
             return self.phase
