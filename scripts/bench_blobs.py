@@ -93,7 +93,9 @@ def main() -> int:
             r = 500 * station_geometry.FIDUCIAL_RADIUS_M / Z + 2
             if np.all((s[:, 0] > r) & (s[:, 0] < 640 - r) & (s[:, 1] > r) & (s[:, 1] < 480 - r)):
                 break
-        frame = render_synthetic(pose, X_WS, scenario.camera.intrinsics(), rng=rng)
+        frame = render_synthetic(
+            pose, X_WS, scenario.camera.intrinsics(), rng=rng, with_depth=False
+        )
         candidates = blobs.detect_blob_candidates(frame.color, config)
         match = blobs.match_fiducials(candidates, scenario.camera.intrinsics(), config)
         err = np.linalg.norm(match.s_px - frame.s_true_px, axis=1)

@@ -37,7 +37,7 @@ def test_ordering_is_never_wrong_over_200_random_poses():
     errors = []
     for _ in range(200):
         pose = in_view_pose(rng)
-        frame = render_synthetic(pose, X_WS, K, rng=rng)
+        frame = render_synthetic(pose, X_WS, K, rng=rng, with_depth=False)
         match = detect(frame.color)
         error = np.linalg.norm(match.s_px - frame.s_true_px, axis=1)
         wrong += int(np.any(error[match.valid] > 3.0))
@@ -244,3 +244,20 @@ def test_accuracy_on_noise_free_renders(renders):
         assert rms <= (0.5 if distance <= 1.0 else 1.0), (distance, rms)
         Z = blobs.robust_depths(frame.depth, match.s_px)
         np.testing.assert_allclose(Z, Z_true, atol=0.01)
+
+
+def test_compiled_layout_fit_matches_the_numpy_reference():
+    rng = np.random.default_rng(14)
+    cand, fid = blobs._assignments(5, 4)
+    P = station_geometry.fiducial_centres_S()[fid]
+    xy = rng.uniform(-0.4, 0.4, (len(cand), 4, 2))
+    s, _ = features.project_fiducials(in_view_pose(rng), X_WS, K)
+    xy[0] = features.pixels_to_normalized(s, K)[fid[0]]
+    hc = blobs.camera_height_m()
+    for refine_below in (np.inf, 0.05):
+        p1, r1 = blobs.fit_upright_camera(xy, P, hc, refine_below=refine_below)
+        p2, r2 = blobs.fit_upright_camera_reference(xy, P, hc, refine_below=refine_below)
+        finite = np.isfinite(r2)
+        np.testing.assert_array_equal(np.isfinite(r1), finite)
+        np.testing.assert_allclose(r1[finite], r2[finite], atol=1e-9)
+        np.testing.assert_allclose(p1[finite], p2[finite], atol=1e-7)

@@ -27,8 +27,14 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from drake_dock import geometry, station_geometry
+from drake_dock import station_geometry
 from drake_dock.config.features import BlobDetectorConfig
+from drake_dock.perception.upright_fit import (  # noqa: F401 - re-exported
+    _project_upright,
+    camera_height_m,
+    fit_upright_camera,
+    fit_upright_camera_reference,
+)
 
 N_FIDUCIALS = 4
 CENTRE_AREA_RATIO = (
@@ -134,7 +140,8 @@ def detect_blob_candidates(
     rgb = np.ascontiguousarray(rgb)
     value = value_channel(rgb)
     threshold = dark_threshold(value, config)
-    mask = (value < threshold).astype(np.uint8)
+    # 1 where value < threshold (THRESH_BINARY_INV keeps src <= thresh; values are integers).
+    _, mask = cv2.threshold(value, np.ceil(threshold) - 1.0, 1, cv2.THRESH_BINARY_INV)
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
@@ -280,22 +287,26 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
         cv2.drawContours(centre, [hole], -1, 1, thickness=cv2.FILLED, offset=offset)
     if not has_centre and major >= config.min_radius_for_centre_px:
         return None
-    ink = (disk > 0) & (centre == 0)
-    if not np.any(ink):
+    ink = cv2.subtract(disk, centre)
+    if cv2.countNonZero(ink) == 0:
         return None
     kernel = np.ones((3, 3), np.uint8)
     grown = cv2.dilate(disk, kernel, iterations=1)
-    surround = (cv2.dilate(grown, kernel, iterations=2) > 0) & (grown == 0)
-    if np.count_nonzero(surround) < 4:
+    surround = cv2.subtract(cv2.dilate(grown, kernel, iterations=2), grown)
+    surround_values = value[y0:y1, x0:x1][surround > 0]
+    if surround_values.size < 4:
         return None
-    ink_values = roi_v[ink]
-    level_ink = float(np.median(ink_values))
-    level_bright = float(np.median(roi_v[surround]))
+    level_ink = cv2.mean(value[y0:y1, x0:x1], mask=ink)[0]
+    level_bright = float(np.median(surround_values))
     contrast = level_bright - level_ink
     if contrast < config.min_contrast:
         return None
-    ink_rgb = rgb[y0:y1, x0:x1][ink][:, :3].astype(np.int16)
-    if float(np.mean(ink_rgb.max(axis=1) - ink_rgb.min(axis=1))) > config.max_chroma:
+    channels = cv2.split(rgb[y0:y1, x0:x1])
+    chroma_roi = cv2.subtract(
+        cv2.max(cv2.max(channels[0], channels[1]), channels[2]),
+        cv2.min(cv2.min(channels[0], channels[1]), channels[2]),
+    )
+    if cv2.mean(chroma_roi, mask=ink)[0] > config.max_chroma:
         return None
     if has_centre:
         # Size from the light centre, whose outline is always its own (the disk's may merge with
@@ -307,13 +318,13 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
             merged = merged or major > 1.25 * from_centre + 1.0
             major, minor = from_centre, ratio * max(hole_minor - 0.5, 0.5)
     # Grey-level centroids: darkness in [0, 1] over the grown disk (the centre counted as disk).
-    darkness = np.clip((level_bright - roi_v) * (1.0 / max(contrast, 1e-6)), 0.0, 1.0)
-    disk_weight = np.where(centre > 0, np.float32(1.0), darkness) * (grown > 0)
+    darkness = np.clip((level_bright - roi_v) * np.float32(1.0 / max(contrast, 1e-6)), 0.0, 1.0)
+    disk_weight = np.where(centre > 0, np.float32(1.0), darkness) * grown
     centre_px = _centroid(disk_weight.astype(np.float32), x0, y0)
     if centre_px is None:
         return None
     if has_centre and np.sqrt(centre_area / np.pi) >= config.min_centre_radius_for_refinement_px:
-        c_light = _centroid(((1.0 - darkness) * (centre > 0)).astype(np.float32), x0, y0)
+        c_light = _centroid(((1.0 - darkness) * centre).astype(np.float32), x0, y0)
         if c_light is not None and merged:
             centre_px = c_light
         elif c_light is not None:
@@ -343,111 +354,6 @@ def _assignments(n_candidates: int, k: int) -> tuple[np.ndarray, np.ndarray]:
             cand.append(subset)
             fid.append(perm)
     return np.array(cand, dtype=int).reshape(-1, k), np.array(fid, dtype=int).reshape(-1, k)
-
-
-def camera_height_m() -> float:
-    """Height of the optical centre above the floor (the station frame's z = 0) [m], (3.1)."""
-    return float(geometry.X_BO().translation()[2])
-
-
-def _project_upright(params, P_S, hc):
-    """Upright camera (a, b, psi): normalised (x, y) and Z of points P_S (..., k, 3).
-
-    The optical axis is horizontal with heading psi in S, +y_O points down, the centre at
-    (a, b, hc). Broadcasts over leading axes of params (..., 3).
-    """
-    a, b, psi = params[..., 0:1], params[..., 1:2], params[..., 2:3]
-    c, s = np.cos(psi), np.sin(psi)
-    dx, dy = P_S[..., 0] - a, P_S[..., 1] - b
-    X = s * dx - c * dy
-    Z = c * dx + s * dy
-    Y = hc - P_S[..., 2]
-    return X / Z, Y / Z, Z
-
-
-def fit_upright_camera(
-    xy: np.ndarray, P_S: np.ndarray, hc: float, iterations: int = 2, refine_below: float = np.inf
-) -> tuple[np.ndarray, np.ndarray]:
-    """Pose (a, b, psi) of an upright camera seeing model points P_S (n, k, 3) at normalised
-    image points xy (n, k, 2), for n assignments at once.
-
-    Linear least squares on x Z = X, y Z = Y in (cos psi, sin psi, p, q), then (cos, sin)
-    normalised and (p, q) solved again, then Gauss-Newton on the reprojection error for the rows
-    whose linear fit is below ``refine_below``. Returns (params (n, 3), RMS reprojection error in
-    normalised units (n,); inf where a point ends behind the camera).
-    """
-    x, y = xy[..., 0], xy[..., 1]
-    xs, ys, zs = P_S[..., 0], P_S[..., 1], P_S[..., 2]
-    one = np.ones_like(x)
-    zero = np.zeros_like(x)
-    A = np.concatenate(
-        [
-            np.stack([x * xs + ys, x * ys - xs, -x, one], axis=-1),
-            np.stack([y * xs, y * ys, -y, zero], axis=-1),
-        ],
-        axis=1,
-    )
-    rhs = np.concatenate([zero, hc - zs], axis=1)
-    AtA = np.einsum("nki,nkj->nij", A, A) + 1e-12 * np.eye(4)
-    Atb = np.einsum("nki,nk->ni", A, rhs)
-    sol = np.linalg.solve(AtA, Atb[..., None])[..., 0]
-    psi = np.arctan2(sol[:, 1], sol[:, 0])
-    c, s = np.cos(psi)[:, None], np.sin(psi)[:, None]
-    # (p, q) again with the unit (c, s).
-    A2 = np.concatenate([np.stack([-x, one], -1), np.stack([-y, zero], -1)], axis=1)
-    r2 = np.concatenate(
-        [-(c * (x * xs + ys) + s * (x * ys - xs)), hc - zs - c * y * xs - s * y * ys], axis=1
-    )
-    M2 = np.einsum("nki,nkj->nij", A2, A2) + 1e-12 * np.eye(2)
-    pq = np.linalg.solve(M2, np.einsum("nki,nk->ni", A2, r2)[..., None])[..., 0]
-    p, q = pq[:, 0:1], pq[:, 1:2]
-    params = np.column_stack([c * p + s * q, s * p - c * q, psi])
-    target = np.concatenate([x, y], axis=1)
-    rms = _rms(params, P_S, hc, target)
-    rows = np.flatnonzero(rms < refine_below)
-    if rows.size and iterations:
-        sub, P_sub, target_sub = params[rows], P_S[rows], target[rows]
-        for _ in range(iterations):
-            r0, J = _residual_and_jacobian(sub, P_sub, hc, target_sub)
-            JtJ = np.einsum("nki,nkj->nij", J, J) + 1e-12 * np.eye(3)
-            step = np.linalg.solve(JtJ, np.einsum("nki,nk->ni", J, r0)[..., None])[..., 0]
-            sub = sub - np.where(np.isfinite(step), step, 0.0)
-        params[rows] = sub
-        rms[rows] = _rms(sub, P_sub, hc, target_sub)
-    return params, rms
-
-
-def _rms(params, P_S, hc, target):
-    r = _residual(params, P_S, hc, target)
-    with np.errstate(invalid="ignore"):
-        rms = np.sqrt(np.mean(r * r, axis=1))
-    _, _, Z = _project_upright(params, P_S, hc)
-    rms[~np.all(Z > 0, axis=1) | ~np.isfinite(rms)] = np.inf
-    return rms
-
-
-def _residual_and_jacobian(params, P_S, hc, target):
-    """Residual (n, 2k) of :func:`_residual` and its analytic Jacobian (n, 2k, 3)."""
-    a, b, psi = params[:, 0:1], params[:, 1:2], params[:, 2:3]
-    c, s = np.cos(psi), np.sin(psi)
-    dx, dy = P_S[..., 0] - a, P_S[..., 1] - b
-    X = s * dx - c * dy
-    Z = c * dx + s * dy
-    Y = hc - P_S[..., 2]
-    iz = 1.0 / Z
-    xh, yh = X * iz, Y * iz
-    # dX/d(a, b, psi) = (-s, c, Z); dZ/d(a, b, psi) = (-c, -s, -X).
-    dX = np.stack([-s * np.ones_like(X), c * np.ones_like(X), Z], axis=-1)
-    dZ = np.stack([-c * np.ones_like(X), -s * np.ones_like(X), -X], axis=-1)
-    Jx = (dX - xh[..., None] * dZ) * iz[..., None]
-    Jy = -(yh * iz)[..., None] * dZ
-    r = np.concatenate([xh, yh], axis=1) - target
-    return r, np.concatenate([Jx, Jy], axis=1)
-
-
-def _residual(params, P_S, hc, target):
-    xh, yh, _ = _project_upright(params, P_S, hc)
-    return np.concatenate([xh, yh], axis=1) - target
 
 
 def _left_to_right(u: np.ndarray, cand: np.ndarray, y_S: np.ndarray, fid: np.ndarray):

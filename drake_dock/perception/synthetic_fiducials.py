@@ -66,8 +66,10 @@ def render_synthetic(
     height: int = 480,
     rng: np.random.Generator | None = None,
     panel_level: float = 219.0,
+    with_depth: bool = True,
 ) -> SyntheticFrame:
-    """Frame of the fiducial panel seen from the planar robot pose (x, y, yaw) in W."""
+    """Frame of the fiducial panel seen from the planar robot pose (x, y, yaw) in W (without
+    ``with_depth`` the depth image is all +inf, which is faster)."""
     rng = rng or np.random.default_rng(0)
     X_WO = X_WO_from_robot_pose(robot_xy_yaw)
     img = _texture(height, width, rng)
@@ -92,7 +94,10 @@ def render_synthetic(
             if np.all(Z_c > 0):
                 cv2.fillPoly(img, [_poly(uv_c)], (level,) * 3, cv2.LINE_AA, SHIFT)
     s_true, Z_true = project_points(X_WS.multiply(centres_S.T).T, X_WO, K)
-    depth = _panel_depth(X_WS, X_WO, K, width, height)
+    if with_depth:
+        depth = _panel_depth(X_WS, X_WO, K, width, height)
+    else:
+        depth = np.full((height, width), np.inf, np.float32)
     return SyntheticFrame(img, depth, s_true, Z_true, X_WO)
 
 
