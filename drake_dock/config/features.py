@@ -55,5 +55,11 @@ class BlobDetectorConfig:
     prediction_gate_px: float = 60.0
     # Half width of the window of the robust (median) depth around each feature [px].
     depth_window_px: int = 2
-    # Light centre at least this large [px, equivalent radius] refines the centre (r^2 bias fit).
-    min_centre_radius_for_refinement_px: float = 2.5
+    # How the feature point is made of the centroids of the filled disk and of its light centre:
+    # "light" (the light centre's: its outline is always its own, so it is immune to the disk
+    # merging with dark surroundings and to blur), "mean", "disk", or "extrapolated" (both radii
+    # extrapolated to zero, which removes the perspective bias that grows with r^2).
+    centre_estimate: str = "light"
+    # Light centre at least this large [px, equivalent radius] gives the feature point (else the
+    # filled disk's centroid does).
+    min_centre_radius_for_refinement_px: float = 1.0

@@ -5,17 +5,19 @@ Pipeline, plain functions (numpy/OpenCV in, numpy out):
 1. :func:`detect_blob_candidates`: threshold the HSV value channel at a fraction of a bright
    percentile (so it follows the lighting), trace contours with their holes, keep dark, grey,
    elliptical blobs that carry a light centre (the NASA-CNF style fiducial: dark disk, light
-   centre), and give each a sub-pixel centre: grey-level centroids of the filled disk and of its
-   light centre, extrapolated to zero radius to remove the perspective bias of a disk's centroid
-   (it grows with radius^2; the centre of the projected circle is what ``s_star`` holds).
+   centre), and give each a sub-pixel centre from the grey-level centroids of the filled disk
+   and of its light centre (``BlobDetectorConfig.centre_estimate``; by default the light
+   centre's, whose outline is always its own: immune to the disk merging with dark pixels
+   beyond the panel edge, and to blur; 0.1 px RMS on flat synthetic disks).
 2. :func:`match_fiducials`: put the candidates in the fixed order of ``s_star`` using the
-   asymmetric layout (``station_geometry.FIDUCIAL_CENTRES_YZ_M``). Every injective assignment of 4
-   (else 3) candidates to the 4 model fiducials is scored by the reprojection error of the best
-   upright-camera pose (camera at the known height, yawing about the vertical; a linear solve,
-   then Gauss-Newton), with the blobs' sizes checked against the fitted depths. The best is
-   accepted only if it fits and no conflicting assignment comes close: a wrong ordering is worse
-   than a missing feature. A station pose estimate, when given, gates the result (and takes over
-   when fewer than three blobs are seen).
+   asymmetric layout (``station_geometry.FIDUCIAL_CENTRES_YZ_M``). Each injective assignment of
+   4 (else 3) candidates to the 4 model fiducials, among those running left to right in the
+   order of the fiducials along the face (as an upright camera must see them), is scored by the
+   reprojection error of the best upright-camera pose (camera at the known height, yawing about
+   the vertical: a linear solve, then Gauss-Newton), with the blobs' sizes checked against the
+   fitted depths. The best is accepted only if it fits and no conflicting assignment comes
+   close: a wrong ordering is worse than a missing feature. A station pose estimate, when
+   given, gates the result (and takes over when fewer than three blobs are seen).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from drake_dock.perception.upright_fit import (  # noqa: F401 - re-exported
 )
 
 N_FIDUCIALS = 4
+CENTRE_ESTIMATES = ("light", "mean", "disk", "extrapolated")
 CENTRE_AREA_RATIO = (
     station_geometry.FIDUCIAL_CENTRE_RADIUS_M / station_geometry.FIDUCIAL_RADIUS_M
 ) ** 2
@@ -137,6 +140,10 @@ def detect_blob_candidates(
     Candidates are returned best-shaped first (at most ``config.max_candidates``).
     """
     config = config or BlobDetectorConfig()
+    if config.centre_estimate not in CENTRE_ESTIMATES:
+        raise ValueError(
+            f"centre_estimate must be one of {CENTRE_ESTIMATES}, got {config.centre_estimate!r}"
+        )
     rgb = np.ascontiguousarray(rgb)
     value = value_channel(rgb)
     threshold = dark_threshold(value, config)
@@ -257,6 +264,23 @@ def _centroid(weight: np.ndarray, x0: int, y0: int) -> np.ndarray | None:
     return np.array([m["m10"] / m["m00"] + x0 + 0.5, m["m01"] / m["m00"] + y0 + 0.5])
 
 
+def _combine_centroids(c_disk, c_light, merged: bool, how: str) -> np.ndarray:
+    """The feature point from the centroids of the filled disk and of its light centre.
+
+    ``extrapolated``: the centroid of a projected disk is off the projected centre by an amount
+    that grows with radius^2 (perspective), so extrapolate the two radii to zero. ``mean``: their
+    average. ``disk`` / ``light``: one of them. A merged disk's outline is not its own: then only
+    the light centre is used."""
+    if merged or how == "light":
+        return c_light
+    if how == "disk":
+        return c_disk
+    if how == "mean":
+        return 0.5 * (c_disk + c_light)
+    k = CENTRE_AREA_RATIO
+    return (c_light - k * c_disk) / (1.0 - k)
+
+
 def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, config, merged=False):
     """Colour/contrast/centre checks and the sub-pixel centre; None if rejected.
 
@@ -325,12 +349,8 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
         return None
     if has_centre and np.sqrt(centre_area / np.pi) >= config.min_centre_radius_for_refinement_px:
         c_light = _centroid(((1.0 - darkness) * centre).astype(np.float32), x0, y0)
-        if c_light is not None and merged:
-            centre_px = c_light
-        elif c_light is not None:
-            # The centroid bias of a projected disk grows with r^2: extrapolate to r = 0.
-            k = CENTRE_AREA_RATIO
-            centre_px = (c_light - k * centre_px) / (1.0 - k)
+        if c_light is not None:
+            centre_px = _combine_centroids(centre_px, c_light, merged, config.centre_estimate)
     return BlobCandidate(
         centre_px=centre_px,
         major_px=float(major),
@@ -510,6 +530,19 @@ def match_fiducials(
         result.candidate_index[far] = -1
         return result
     return match_by_prediction(candidates, s_pred_px, Z_pred, K, config)
+
+
+def detect_fiducials(
+    rgb: np.ndarray,
+    K: np.ndarray,
+    config: BlobDetectorConfig | None = None,
+    s_pred_px: np.ndarray | None = None,
+    Z_pred: np.ndarray | None = None,
+) -> FiducialMatch:
+    """One frame: :func:`detect_blob_candidates` then :func:`match_fiducials` (what the
+    BlobDetector system runs each update, and what the ``blobs`` benchmark stage times)."""
+    config = config or BlobDetectorConfig()
+    return match_fiducials(detect_blob_candidates(rgb, config), K, config, s_pred_px, Z_pred)
 
 
 # --------------------------------------------------------------------------------------------
