@@ -46,7 +46,8 @@ def _data(x6, w_p=0.4, w_s=0.6, reference=(0.458, 0, 0, 0, 0, 0)):
 
 
 def _short_cfg(**kw):
-    return dataclasses.replace(ControlConfig(), horizon_steps=10, **kw)
+    # A tight QP tolerance: these tests compare formulations, not solver accuracy settings.
+    return dataclasses.replace(ControlConfig(), horizon_steps=10, qp_tolerance=1e-6, **kw)
 
 
 def _converged_rti(cfg, data, iterations=12):

@@ -119,8 +119,9 @@ class ControlConfig:
     fov_slack_linear: float = 1e2
     # Feature depths over the horizon: propagate (Z' of (2.7)) or hold the measured depths.
     propagate_depths: bool = True
-    # OSQP tolerances (absolute, relative) and iteration limit of the RTI QP.
-    qp_tolerance: float = 1e-4
+    # OSQP tolerances (absolute, relative) and iteration limit of the RTI QP. 1e-3 docks exactly as
+    # 1e-4 in the synthetic loop (same duration and errors) at ~25 % less solver time.
+    qp_tolerance: float = 1e-3
     qp_max_iterations: int = 4000
     # Gains of the IBVS/PBVS baselines: visual-servo gain lambda [1/s], velocity-tracking gain
     # [1/s] of the saturated inner loop.

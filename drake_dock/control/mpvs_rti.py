@@ -107,7 +107,7 @@ class MpvsRti:
             self.options.SetOption(sid, "eps_abs", cfg.qp_tolerance)
             self.options.SetOption(sid, "eps_rel", cfg.qp_tolerance)
             self.options.SetOption(sid, "max_iter", int(cfg.qp_max_iterations))
-            self.options.SetOption(sid, "polishing", 1)
+            self.options.SetOption(sid, "polishing", 0)  # measured: same loop, -20 % time
             self.options.SetOption(sid, "verbose", 0)
         # --- the QP, built once --------------------------------------------------------------
         prog = MathematicalProgram()
@@ -165,12 +165,15 @@ class MpvsRti:
     def update_qp(self, data: OcpData, U_guess: np.ndarray):
         """Linearise along U_guess and write the QP's numbers in place; returns (Zb, G)."""
         cfg, N = self.cfg, self.N
+        ta = time.perf_counter()
         Zb, G = self.linearize(data.z0, U_guess)
+        self.last_linearize_ms = (time.perf_counter() - ta) * 1e3
         stage, terminal = hybrid_weight_diagonals(cfg, data.w_p, data.w_s)
         W = np.tile(stage, (N + 1, 1))
         W[-1] = terminal
         E = stage_errors(Zb, data)
         WG = W[:, :, None] * G
+        # einsum, not BLAS matmul: multithreaded BLAS was 3x slower on the shared 2-core machine.
         H = np.einsum("kia,kib->ab", G, WG)
         H[np.diag_indices(self.nu)] += self.R
         g = np.einsum("kia,ki->a", WG, E) + self.R * U_guess.reshape(-1)
@@ -262,6 +265,12 @@ class MpvsRti:
         zeta = self._slacks(Z, data)
         self.last_step_size = alpha
         t3 = time.perf_counter()
+        # Where this tick's time went [ms]: linearise + condense + update, solver, line search.
+        self.last_timing = {
+            "linearize_update": (t1 - t0) * 1e3,
+            "solver": (t2 - t1) * 1e3,
+            "line_search": (t3 - t2) * 1e3,
+        }
         status = result.get_solution_result().name
         return OcpSolution(
             U=U,
