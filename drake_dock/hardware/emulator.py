@@ -250,12 +250,10 @@ class VehicleEmulator:
         return self.report
 
     def _wait_for_commands(self, lc, mav_link, timeout: float) -> None:
-        if mav_link is None:
-            lc.handle_timeout(max(0, int(timeout * 1000)))
-            return
-        sockets = [mav_link._socket, lc.fileno()]
+        """Sleep in select() until a command arrives or ``timeout`` [s] passes (no busy wait)."""
+        sockets = [lc.fileno()] if mav_link is None else [mav_link._socket, lc.fileno()]
         readable, _, _ = select.select(sockets, [], [], timeout)
-        if mav_link._socket in readable:
+        if mav_link is not None and mav_link._socket in readable:
             for message in mav_link.receive(64):
                 self._on_mavlink(message)
         if lc.fileno() in readable:

@@ -172,12 +172,18 @@ class MavlinkUdpLink:
                 self.peer = sender
             if self._on_rx is not None:
                 self._on_rx(data)
+            # A datagram holds whole messages: parse each on its own (a fresh parser costs ~6 us),
+            # so a truncated frame cannot swallow the start of the next datagram.
+            parser = mavlink2.MAVLink(None)
+            parser.robust_parsing = True
             try:
-                parsed = self.mav.parse_buffer(data) or []
+                parsed = parser.parse_buffer(data) or []
             except Exception as error:  # noqa: BLE001 - a parser bug must not stop the loop
                 self.counters.bad_data += 1
                 _log.debug("MAVLink parse error: %s", error)
                 continue
+            if len(parser.buf) - parser.buf_index > 0:  # a truncated frame at the end
+                self.counters.bad_data += 1
             for message in parsed:
                 kind = message.get_type()
                 if kind == "BAD_DATA":

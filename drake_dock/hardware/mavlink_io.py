@@ -76,8 +76,8 @@ class MavlinkRobotIo(LeafSystem):
 
     def _send_command(self, context):
         decision = self.decision(context)
-        self._bridge.send_command(decision.u)
-        self._gate.record(decision)
+        if self._bridge.send_command(decision.u):  # False until the autopilot's first datagram
+            self._gate.record(decision)
 
     def _send_heartbeat(self, context):
         self._bridge.send_heartbeat()

@@ -120,6 +120,7 @@ def run_hardware(
     simulator = Simulator(hardware.diagram)
     configure_hardware_simulator(simulator)
     simulator.Initialize()
+    simulator.ResetStatistics()
     summary = {
         "controller": hardware.controller,
         "preflight": None,
@@ -144,9 +145,12 @@ def run_hardware(
             return summary
         io.gate.arm()
         summary["armed"] = True
-        t_armed = context.get_time()
-        while context.get_time() - t_armed < duration_s:
-            simulator.AdvanceTo(min(context.get_time() + 0.1, t_armed + duration_s))
+        simulator.ResetStatistics()  # pace from here: no catching up on the preflight's time
+        t_end = context.get_time() + duration_s
+        for _ in range(int(math.ceil(duration_s / 0.1)) + 1):  # bounded; 0.1 s per chunk
+            if context.get_time() >= t_end:
+                break
+            simulator.AdvanceTo(min(context.get_time() + 0.1, t_end))
             if context.get_time() >= next_status:
                 next_status = context.get_time() + 1.0
                 print(status_line(hardware, context.get_time()), file=out, flush=True)

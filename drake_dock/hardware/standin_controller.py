@@ -11,7 +11,7 @@ from pydrake.systems.framework import LeafSystem
 from drake_dock.free_flyer import THRUST_DIRECTIONS_D, TORQUE_SIGNS_L, VehicleParams, wrap_angle
 
 
-def hold_command(x6, x_hold, params: VehicleParams, kp=0.6, kd=1.6, kp_yaw=0.8, kd_yaw=1.8):
+def hold_command(x6, x_hold, params: VehicleParams, kp=1.0, kd=2.0, kp_yaw=1.0, kd_yaw=2.0):
     """u (4, clipped) of a PD hold of pose x_hold = (x, y, yaw) from state x6.
 
     Gains are accelerations per error: a_W = -kp (p - p_hold) - kd v [1/s^2, 1/s],
