@@ -7,7 +7,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from drake_dock import geometry
+from drake_dock import geometry, station_geometry
 from drake_dock.config.features import BlobDetectorConfig
 from drake_dock.perception import features
 from drake_dock.perception.synthetic_fiducials import render_synthetic
@@ -144,3 +144,38 @@ def test_nothing_to_see_gives_no_valid_features():
     out = outputs(system, context)
     assert np.all(out["valid"] == 0)
     assert np.all(np.isfinite(out["features_px"])) and np.all(out["depths"] > 0)
+
+
+def test_wired_to_the_simulated_robot_side():
+    """The detector on the lead's simulated robot (VTK render + sensor noise) through its ports."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_dock.scenario import PlanarPose, Scenario
+    from drake_dock.sim_io import add_simulated_robot
+
+    scenario = Scenario()
+    scenario.camera = CameraParams().scaled(0.5)
+    x_face = station_geometry.fiducial_centres_S()[0, 0]
+    scenario.robot_initial_pose = PlanarPose(x=x_face + 0.9 + 0.1, y=0.03, yaw_deg=4.0)
+    builder = DiagramBuilder()
+    robot = add_simulated_robot(builder, scenario)
+    K_half = scenario.camera.intrinsics()
+    detector = builder.AddSystem(BlobDetector(K_half, scenario.blobs))
+    builder.Connect(robot.ports.color_image, detector.GetInputPort("color_image"))
+    builder.Connect(robot.ports.depth_image, detector.GetInputPort("depth_image"))
+    builder.Connect(robot.ports.robot_state, detector.GetInputPort("robot_state"))
+    builder.ExportInput(robot.ports.thrust_command, "thrust_command")
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.GetInputPort("thrust_command").FixValue(context, np.zeros(4))
+    simulator.AdvanceTo(0.04)
+    det_context = detector.GetMyContextFromRoot(context)
+    out = outputs(detector, det_context)
+    pose = scenario.robot_initial_pose
+    s_true, Z_true = features.project_fiducials(
+        (pose.x, pose.y, pose.yaw_rad), geometry.X_WS_from_planar(0.0, 0.0, 0.0), K_half
+    )
+    assert np.all(out["valid"] == 1)
+    np.testing.assert_allclose(out["features_px"].reshape(-1, 2), s_true, atol=0.6)
+    np.testing.assert_allclose(out["depths"], Z_true, atol=0.02)
