@@ -147,3 +147,19 @@ def test_feature_dynamics_jacobians_match_finite_differences():
     np.testing.assert_allclose(J["dZ_dZ"], d_Z[8:], atol=1e-8)
     np.testing.assert_allclose(J["ds_dx"], d_x[:8], rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(J["dZ_dx"], d_x[8:], atol=1e-7)
+
+
+def test_control_models_feature_rates_agree_with_these():
+    """The controller's augmented model (drake_dock.control.feature_dynamics, the control
+    engineer's) uses the same (5.11): its feature and depth rates must equal these."""
+    fd = pytest.importorskip("drake_dock.control.feature_dynamics")
+    from drake_dock.free_flyer import VehicleParams
+
+    x6 = np.array([0.9, 0.2, 0.15, 0.08, -0.05, 0.12])
+    s, Z = F.project_fiducials(x6[:3], geometry.X_WS_from_planar(0, 0, 0), K)
+    z = np.concatenate([x6, s.reshape(-1), Z])
+    f = fd.augmented_dynamics(z, np.array([0.3, -0.2, 0.1, 0.4]), VehicleParams(), K)
+    f = f[0] if isinstance(f, tuple) else f
+    s_dot, z_dot = F.feature_dynamics(s, Z, x6, K)
+    np.testing.assert_allclose(f[fd.S_SLICE], s_dot, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(f[fd.Z_SLICE], z_dot, rtol=1e-9, atol=1e-12)
