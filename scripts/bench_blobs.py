@@ -6,7 +6,8 @@
   1 m and 2 m and at the docked pose, noise-free and with the scenario's sensor noise
   (drake_dock.sensor_noise), against the projected fiducial centres: RMS pixel error.
 * Ordering over random in-view poses on synthetic projection-based images: wrong / missing.
-* Time of detect_blob_candidates + match_fiducials per frame (median, p95) on the renders.
+* Time of blobs.detect_fiducials per frame on the renders: wall-clock median and p95, and the
+  process CPU time (less sensitive to other load on the machine).
 """
 
 import argparse
@@ -40,12 +41,14 @@ def main() -> int:
     X_WS = geometry.X_WS_from_planar(st.x, st.y, st.yaw_rad)
     x_face = station_geometry.fiducial_centres_S()[0, 0]
     report: dict = {"accuracy": {}, "ordering": {}, "timing_ms": {}}
-    times = []
+    times, cpu_times = [], []
+    blobs.detect_fiducials(np.zeros((480, 640, 3), np.uint8), scenario.camera.intrinsics())
 
     def run(color, K):
-        t0 = time.perf_counter()
-        match = blobs.match_fiducials(blobs.detect_blob_candidates(color, config), K, config)
+        t0, c0 = time.perf_counter(), time.process_time()
+        match = blobs.detect_fiducials(color, K, config)
         times.append(1e3 * (time.perf_counter() - t0))
+        cpu_times.append(1e3 * (time.process_time() - c0))
         return match
 
     for label, distance in (("1m", 1.0), ("2m", 2.0), ("docked", None)):
@@ -110,6 +113,7 @@ def main() -> int:
     report["timing_ms"] = {
         "median": float(np.median(times)),
         "p95": float(np.percentile(times, 95)),
+        "cpu_median": float(np.median(cpu_times)),
         "n": len(times),
     }
     print("timing_ms", json.dumps(report["timing_ms"]))
