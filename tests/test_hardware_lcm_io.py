@@ -333,3 +333,28 @@ def test_lcm_robot_side_stale_data_and_malformed_messages_zero_the_command(tmp_p
     assert 0.0 <= latency["median_ms"] <= 1e3 / scenario.hardware.command_rate_hz + 5.0
     echoed = {m.odometry_sequence for _, m in sent}
     assert latency["n"] == len(echoed & set(range(30)))
+
+
+def test_rerun_feeds_logged_data_through_the_controller_again(tmp_path):
+    """A log of a robot drifting +x at 0.1 m/s (yaw 0): the re-run's pose hold brakes it, i.e.
+    commands body force F_x = F_max (u1 + u2) < 0 (eq. (3.3))."""
+    from drake_dock.hardware.replay import rerun_log
+
+    path = tmp_path / "drift.lcmlog"
+    log = HardwareLog(path)
+    channels = Scenario().lcm
+    t0 = 1_000_000_000
+    color, depth = _frame()
+    for k in range(40):  # 0.8 s at 50 Hz, frames at 25 Hz
+        utime = t0 + k * 20_000
+        x6 = [0.1 * 0.02 * k, 0.0, 0.0, 0.1, 0.0, 0.0]
+        log.write(channels.odometry_channel, make_odometry_message(x6, k, utime).encode(), utime)
+        if k % 2 == 0:
+            log.write(channels.rgbd_channel, make_image_array(color, depth).encode(), utime)
+    log.close()
+    report = rerun_log(path, Scenario(), controller="hold", max_duration_s=2.0)
+    assert report["controller"] == "hold" and report["messages_replayed"] == 60
+    assert report["commands"] > 20
+    mean_u = np.array(report["mean_u"])
+    assert mean_u[0] + mean_u[1] < -0.05, mean_u
+    assert report["zeroed_commands"] < report["commands"] / 2

@@ -9,15 +9,30 @@ HELP = "Re-play a hardware LCM log through the I/O decoding: counts, rates, comm
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", help="LCM event log written by `drake-dock hardware`")
     parser.add_argument("--json", default=None, help="also write the report as JSON here")
+    parser.add_argument(
+        "--rerun",
+        action="store_true",
+        help="also feed the logged odometry and frames through the diagram again (wall-clock "
+        "paced) and report what it commands",
+    )
+    parser.add_argument("--scenario", default=None, help="scenario YAML for --rerun")
+    parser.add_argument(
+        "--controller",
+        choices=["auto", "autonomy", "hold", "zero"],
+        default="auto",
+        help="controller of the re-run (default: autonomy if available, else hold)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import json
+    import logging
     from pathlib import Path
 
     from drake_dock.cli import UserError
     from drake_dock.hardware.replay import analyze_log, format_report
 
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if not Path(args.log).is_file():
         raise UserError(f"log not found: {args.log}")
     try:
@@ -25,6 +40,18 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as error:
         raise UserError(f"{args.log}: not a readable LCM log ({error})") from None
     print(format_report(report))
+    if args.rerun:
+        from drake_dock.hardware.replay import rerun_log
+        from drake_dock.scenario import load_scenario
+
+        rerun = rerun_log(args.log, load_scenario(args.scenario), controller=args.controller)
+        report["rerun"] = rerun
+        print(
+            f"  re-run ({rerun['controller']}): {rerun['messages_replayed']} messages in "
+            f"{rerun['duration_s']:.1f} s -> {rerun['commands']} commands, zeroed "
+            f"{rerun['zeroed_commands']} {rerun['zero_reasons'] or ''}, RMS difference to the "
+            f"logged commands {rerun['command_rms_difference']:.3f}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2, default=float))
     return 0

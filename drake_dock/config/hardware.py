@@ -67,6 +67,9 @@ class HardwareConfig:
     command_rate_hz: float = 50.0
     # Rate at which the status message is published [Hz].
     status_rate_hz: float = 2.0
+    # Rate at which the simulator steps, and so handles inbound LCM traffic [Hz]; receive stamps
+    # and data ages are accurate to 1 / this.
+    lcm_poll_rate_hz: float = 200.0
     safety: HardwareSafetyConfig = field(default_factory=HardwareSafetyConfig)
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     # LCM event log (lcm-logger format) of everything received and sent; "" = no log. A

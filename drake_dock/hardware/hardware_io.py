@@ -200,7 +200,11 @@ def add_hardware_io(
         systems.update(mavlink_io=mavlink)
 
     ages = builder.AddSystem(
-        DataAgeMonitor(odometry_stamp, lambda: camera_serializer.stats.last_accept_time)
+        DataAgeMonitor(
+            odometry_stamp,
+            lambda: camera_serializer.stats.last_accept_time,
+            tick_rate_hz=hardware.lcm_poll_rate_hz,
+        )
     )
     ages.set_name("data_age_monitor")
     systems.update(data_age_monitor=ages)

@@ -498,14 +498,19 @@ class DataAgeMonitor(LeafSystem):
 
     ``odometry_stamp`` and ``camera_stamp`` are callables returning the ``time.monotonic()`` of
     the newest accepted sample. The output depends on time, so it is recomputed every step.
+    With ``tick_rate_hz`` > 0 a no-op periodic event makes the simulator step at that rate, so
+    that the LcmInterfaceSystem (which handles LCM traffic once per step) takes messages in within
+    ``1 / tick_rate_hz`` of their arrival: receive stamps, and so ages, are that accurate.
     """
 
-    def __init__(self, odometry_stamp, camera_stamp):
+    def __init__(self, odometry_stamp, camera_stamp, tick_rate_hz: float = 0.0):
         super().__init__()
         self._stamps = (odometry_stamp, camera_stamp)
         self.DeclareVectorOutputPort(
             "data_age", 2, self._calc_age, prerequisites_of_calc={self.time_ticket()}
         )
+        if tick_rate_hz > 0:
+            self.DeclarePeriodicPublishEvent(1.0 / tick_rate_hz, 0.0, lambda context: None)
 
     def _calc_age(self, context, output):
         now = time.monotonic()

@@ -144,3 +144,114 @@ def format_report(report: dict) -> str:
         f"{latency['median_ms']:.1f} ms, p95 {latency['p95_ms']:.1f} ms, n = {latency['n']}"
     )
     return "\n".join(lines)
+
+
+def rerun_log(
+    path: str | Path,
+    scenario,
+    *,
+    controller: str = "auto",
+    max_duration_s: float = 600.0,
+) -> dict:
+    """Feed a log's odometry and RGB-D frames through the hardware diagram again, offline.
+
+    The inbound messages are re-published at their logged times (paced to wall clock, so data
+    ages are as they were) on an in-process ``memq://`` LCM into the LCM robot side with the
+    controller (``auto``: the autonomy side if the package has it, else the pose hold). MAVLink
+    ODOMETRY from ``MAVLINK_RX`` is converted (NED/FRD -> ENU/FLU, as live) and re-published as
+    ``odometry_t``. Returns what the re-run commanded, and how far it is from what the log says
+    was sent (RMS of u over commands matched by time; LCM logs only).
+    """
+    import copy
+    import time
+
+    from pydrake.lcm import DrakeLcm
+    from pydrake.systems.analysis import Simulator
+
+    from drake_dock.hardware.hardware_io import configure_hardware_simulator
+    from drake_dock.hardware.lcm_io import make_odometry_message
+    from drake_dock.hardware.mavlink_bridge import odometry_to_planar_state
+    from drake_dock.hardware.runner import build_hardware_diagram
+
+    scenario = copy.deepcopy(scenario)
+    scenario.io = "lcm"
+    scenario.hardware.log_path = ""
+    channels = scenario.lcm
+    inbound: list[tuple[int, str, bytes]] = []
+    logged_commands: list[tuple[int, np.ndarray]] = []
+    parser = None
+    sequence = 0
+    for utime, channel, data in read_events(path):
+        if channel in (channels.odometry_channel, channels.rgbd_channel):
+            inbound.append((utime, channel, data))
+        elif channel == channels.thrust_channel:
+            try:
+                message = thrust_command_t.decode(data)
+                logged_commands.append((utime, np.array(message.u, dtype=float)))
+            except Exception:  # noqa: BLE001 - malformed in the log: not a command
+                pass
+        elif channel == MAVLINK_RX_CHANNEL:
+            from pymavlink.dialects.v20 import common as mavlink2
+
+            parser = parser or mavlink2.MAVLink(None)
+            parser.robust_parsing = True
+            for message in parser.parse_buffer(data) or []:
+                if message.get_type() != "ODOMETRY":
+                    continue
+                try:
+                    x6 = odometry_to_planar_state(message)
+                except ValueError:
+                    continue
+                sequence += 1
+                odometry = make_odometry_message(x6, sequence, int(message.time_usec))
+                inbound.append((utime, channels.odometry_channel, odometry.encode()))
+    if not inbound:
+        raise ValueError(f"{path}: no odometry or RGB-D frames to re-run")
+    drake_lcm = DrakeLcm("memq://")
+    hardware = build_hardware_diagram(scenario, controller, drake_lcm)
+    commands: list[tuple[float, thrust_command_t]] = []
+    drake_lcm.Subscribe(
+        channels.thrust_channel, lambda data: commands.append(thrust_command_t.decode(data))
+    )
+    simulator = Simulator(hardware.diagram)
+    configure_hardware_simulator(simulator)
+    simulator.Initialize()
+    simulator.ResetStatistics()
+    context = simulator.get_context()
+    t0_us = inbound[0][0]
+    duration = min((inbound[-1][0] - t0_us) / 1e6 + 0.3, max_duration_s)
+    start_wall = time.monotonic()
+    index = 0
+    for _ in range(int(duration / 0.01) + 2):  # bounded: 10 ms chunks
+        t = context.get_time()
+        if t >= duration:
+            break
+        while index < len(inbound) and (inbound[index][0] - t0_us) / 1e6 <= t:
+            drake_lcm.Publish(inbound[index][1], inbound[index][2])
+            index += 1
+        simulator.AdvanceTo(t + 0.01)
+        drake_lcm.HandleSubscriptions(0)
+    hardware.io.close()
+    zero_reasons = Counter(c.reason for c in commands if c.zeroed)
+    report = {
+        "controller": hardware.controller,
+        "duration_s": duration,
+        "wall_s": time.monotonic() - start_wall,
+        "messages_replayed": index,
+        "commands": len(commands),
+        "zeroed_commands": int(sum(c.zeroed for c in commands)),
+        "zero_reasons": dict(zero_reasons),
+        "mean_u": np.mean([c.u for c in commands], axis=0).tolist() if commands else [],
+        "logged_commands": len(logged_commands),
+        "command_rms_difference": math.nan,
+    }
+    if logged_commands and commands:
+        rerun_times = np.array(
+            [(c.timestamp_us - commands[0].timestamp_us) / 1e6 for c in commands]
+        )
+        rerun_u = np.array([c.u for c in commands])
+        logged_t = np.array([(t - logged_commands[0][0]) / 1e6 for t, _ in logged_commands])
+        nearest = np.clip(np.searchsorted(rerun_times, logged_t), 0, len(commands) - 1)
+        difference = rerun_u[nearest] - np.array([u for _, u in logged_commands])
+        report["command_rms_difference"] = float(np.sqrt(np.mean(difference**2)))
+    return report
