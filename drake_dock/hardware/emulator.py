@@ -15,6 +15,10 @@ Latency: each command echoes the newest odometry it had (LCM: ``odometry_timesta
 ``time_usec``); the emulator matches it with its own send time. That round trip (odometry sent ->
 first command echoing it received) bounds the robot side's odometry-received -> command-sent
 latency from above; ``drake-dock replay`` measures the latter from the robot side's log.
+
+The loop is single-threaded: a rendered frame holds it for the render time (measured on this
+2-core machine: 24 ms at 160x120, 78 ms at 640x480), which delays the odometry behind it by as
+much; synthetic frames cost nothing. The tests use synthetic frames at 10 Hz.
 """
 
 import dataclasses
@@ -202,6 +206,8 @@ class VehicleEmulator:
         next_time = {name: 0.0 for name in periods}
         next_time["malformed"] = periods["malformed"]
         physics_time = 0.0
+        if options.renderer == "render":
+            self._frame(0.0)  # builds the renderer's scene (~1 s) before the clock starts
         self._start = start = time.monotonic()
         end = start + duration_s
         try:
