@@ -3,8 +3,9 @@
     .venv/bin/python scripts/bench_blobs.py [--renders 10] [--poses 200] [--out bench_blobs.json]
 
 * Accuracy on VTK renders (drake_dock.rendering.render_frame) at camera-to-panel distances of
-  1 m and 2 m and at the docked pose, noise-free and with the scenario's sensor noise
-  (drake_dock.sensor_noise), against the projected fiducial centres: RMS pixel error.
+  1 m and 2 m and at the docked pose, noise-free, with the scenario's sensor noise
+  (drake_dock.sensor_noise), and noisy then dimmed to 35 % or blurred (sigma 1.5 px), against
+  the projected fiducial centres: RMS pixel error.
 * Ordering over random in-view poses on synthetic projection-based images: wrong / missing.
 * Time of blobs.detect_fiducials per frame on the renders: wall-clock median and p95, and the
   process CPU time (less sensitive to other load on the machine).
@@ -14,6 +15,7 @@ import argparse
 import json
 import time
 
+import cv2
 import numpy as np
 
 from drake_dock import geometry, station_geometry
@@ -52,7 +54,7 @@ def main() -> int:
         return match
 
     for label, distance in (("1m", 1.0), ("2m", 2.0), ("docked", None)):
-        stats = {"noise_free": [], "noisy": []}
+        stats = {"noise_free": [], "noisy": [], "dim_x0.35": [], "blur_sigma1.5": []}
         depth_errors = []
         for _ in range(args.renders):
             if distance is None:
@@ -67,7 +69,13 @@ def main() -> int:
             s_true, Z_true = features.project_fiducials(pose, X_WS, frame.K)
             noisy = add_color_noise(frame.color, scenario.noise, rng)
             noisy_depth = add_depth_noise(frame.depth, scenario.noise, rng)
-            for key, color in (("noise_free", frame.color), ("noisy", noisy)):
+            variants = (
+                ("noise_free", frame.color),
+                ("noisy", noisy),
+                ("dim_x0.35", (noisy * 0.35).astype(np.uint8)),
+                ("blur_sigma1.5", cv2.GaussianBlur(noisy, (0, 0), 1.5)),
+            )
+            for key, color in variants:
                 match = run(color, frame.K)
                 err = np.linalg.norm(match.s_px - s_true, axis=1)
                 stats[key].append((np.sqrt(np.mean(err[match.valid] ** 2)), match.valid.sum()))

@@ -28,6 +28,11 @@ class BlobDetectorConfig:
     max_ellipse_deviation: float = 0.07
     # Blobs at least this large [px, semi-major axis] must show their light centre as a hole.
     min_radius_for_centre_px: float = 3.5
+    # Blobs up to this size [px, semi-major axis] may show their light centre only as a lighter
+    # middle (blur can close the hole in the mask) ...
+    max_radius_for_blurred_centre_px: float = 8.0
+    # ... which must then be lighter than the ink by this fraction of the ink/surround contrast.
+    min_blurred_centre_contrast: float = 0.25
     # Accepted (light-centre area) / (disk area) ratio: the model's (7/18)^2 = 0.15 with the
     # centre radius widened/narrowed by this many pixels (contour pixelation, blur) [px] ...
     centre_radius_slack_px: float = 1.0

@@ -309,7 +309,7 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
             c_hole = np.array([hm["m10"], hm["m01"]]) / hm["m00"]
             has_centre = np.linalg.norm(c_hole - c_outer) <= config.max_centre_offset * major
         cv2.drawContours(centre, [hole], -1, 1, thickness=cv2.FILLED, offset=offset)
-    if not has_centre and major >= config.min_radius_for_centre_px:
+    if not has_centre and major > config.max_radius_for_blurred_centre_px:
         return None
     ink = cv2.subtract(disk, centre)
     if cv2.countNonZero(ink) == 0:
@@ -332,6 +332,14 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
     )
     if cv2.mean(chroma_roi, mask=ink)[0] > config.max_chroma:
         return None
+    if not has_centre and major >= config.min_radius_for_centre_px:
+        # A small blob whose light centre blurred below the threshold: its middle must still be
+        # clearly lighter than its ink.
+        om = cv2.moments(contour)
+        cu, cv_ = om["m10"] / om["m00"] - x0, om["m01"] / om["m00"] - y0
+        middle = cv2.getRectSubPix(roi_v, (3, 3), (float(cu), float(cv_)))
+        if float(middle.max()) - level_ink < config.min_blurred_centre_contrast * contrast:
+            return None
     if has_centre:
         # Size from the light centre, whose outline is always its own (the disk's may merge with
         # dark pixels around it); its contour runs about half a pixel outside the light pixels.
