@@ -90,6 +90,7 @@ def build_diagram(
     meshcat: Meshcat | None = None,
     thrust_schedule: ThrustSchedule | None = None,
     log_period_s: float = 0.05,
+    oracle_station_pose: bool = False,
 ) -> DockingDiagram:
     """Build the docking diagram of ``scenario``.
 
@@ -123,8 +124,10 @@ def build_diagram(
     else:
         from drake_dock.autonomy import add_autonomy
 
-        thrust_port = add_autonomy(builder, scenario, ports, systems, loggers, meshcat,
-                                   log_period_s=log_period_s)
+        thrust_port = add_autonomy(
+            builder, scenario, ports, systems, loggers, meshcat, log_period_s=log_period_s,
+            oracle_station_pose=oracle_station_pose,
+        )
 
     loggers["robot_state"] = _log(builder, ports.robot_state, 6, log_period_s, "log_robot_state")
     loggers["thrust"] = _log(builder, thrust_port, 4, log_period_s, "log_thrust")

@@ -82,6 +82,7 @@ def run_episode(
     meshcat=None,
     progress: bool = False,
     plots: bool = True,
+    oracle_station_pose: bool = False,
 ) -> EpisodeResult:
     """Simulate until docked (ground truth), aborted, or ``max_duration_s``; write outputs to out.
 
@@ -93,7 +94,7 @@ def run_episode(
     from drake_dock.builder import build_diagram
     from drake_dock.control.supervisor_logic import Phase
 
-    built = build_diagram(scenario, meshcat=meshcat)
+    built = build_diagram(scenario, meshcat=meshcat, oracle_station_pose=oracle_station_pose)
     simulator = Simulator(built.diagram)
     simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
     context = simulator.get_mutable_context()
