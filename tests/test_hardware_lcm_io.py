@@ -358,3 +358,34 @@ def test_rerun_feeds_logged_data_through_the_controller_again(tmp_path):
     mean_u = np.array(report["mean_u"])
     assert mean_u[0] + mean_u[1] < -0.05, mean_u
     assert report["zeroed_commands"] < report["commands"] / 2
+
+
+def test_ctrl_c_stops_cleanly_with_zero_commands():
+    """Ctrl-C (KeyboardInterrupt in the main thread) during a run: zero commands go out first."""
+    import _thread
+    import io
+    import threading
+
+    from drake_dock.hardware.runner import run_hardware
+
+    drake_lcm = DrakeLcm("memq://")
+    scenario = Scenario(io="lcm")
+    stop_messages = []
+    drake_lcm.Subscribe(
+        scenario.lcm.thrust_channel,
+        lambda data: stop_messages.append(thrust_command_t.decode(data)),
+    )
+    timer = threading.Timer(1.0, _thread.interrupt_main)
+    timer.start()
+    try:
+        summary = run_hardware(
+            scenario, duration_s=5.0, controller="hold", preflight_timeout_s=5.0,
+            out=io.StringIO(), drake_lcm=drake_lcm,
+        )
+    finally:
+        timer.cancel()
+    drake_lcm.HandleSubscriptions(0)
+    assert summary["stopped_by"] == "ctrl_c" and not summary["armed"]
+    last = stop_messages[-3:]
+    assert len(last) == 3 and all(m.reason == "stop" and m.zeroed for m in last)
+    assert all(list(m.u) == [0.0] * 4 for m in stop_messages)  # never armed: only zeros
