@@ -261,3 +261,19 @@ def test_compiled_layout_fit_matches_the_numpy_reference():
         np.testing.assert_array_equal(np.isfinite(r1), finite)
         np.testing.assert_allclose(r1[finite], r2[finite], atol=1e-9)
         np.testing.assert_allclose(p1[finite], p2[finite], atol=1e-7)
+
+
+def test_search_window_gives_the_full_frame_result_and_falls_back():
+    rng = np.random.default_rng(15)
+    pose = in_view_pose(rng, distance=(1.5, 2.2), lateral=(-0.1, 0.1), yaw=(-0.1, 0.1))
+    frame = render_synthetic(pose, X_WS, K, rng=rng, with_depth=False)
+    config = BlobDetectorConfig()
+    full = blobs.detect_fiducials(frame.color, K, config)
+    assert blobs._roi_window(full.s_px, frame.color.shape, config) is not None
+    windowed = blobs.detect_fiducials(frame.color, K, config, roi_hint_px=full.s_px)
+    assert np.all(windowed.valid)
+    np.testing.assert_allclose(windowed.s_px, full.s_px, atol=0.05)
+    # A hint in the wrong corner finds nothing in its window: the whole image is searched.
+    wrong_hint = np.array([[10.0, 10.0], [60.0, 10.0], [20.0, 50.0], [50.0, 30.0]])
+    fallback = blobs.detect_fiducials(frame.color, K, config, roi_hint_px=wrong_hint)
+    np.testing.assert_allclose(fallback.s_px, full.s_px, atol=1e-9)

@@ -58,6 +58,12 @@ class BlobDetectorConfig:
     max_size_ratio: float = 2.0
     # Gate around the features predicted from the station pose estimate [px].
     prediction_gate_px: float = 60.0
+    # Search window around the expected fiducials (last detection or prediction) before the whole
+    # image: margin [px] plus a fraction [-] of the fiducials' extent; skipped when the window
+    # would cover more than roi_max_area_fraction [-] of the image.
+    roi_margin_px: float = 40.0
+    roi_margin_fraction: float = 0.3
+    roi_max_area_fraction: float = 0.5
     # Half width of the window of the robust (median) depth around each feature [px].
     depth_window_px: int = 2
     # How the feature point is made of the centroids of the filled disk and of its light centre:

@@ -121,14 +121,14 @@ def ellipse_deviation(contour: np.ndarray, moments: dict) -> float:
     """RMS of (Mahalanobis radius - 1) of the contour's vertices about its moment ellipse: 0 for
     an ellipse, 0.22 for a square (whose area and moments match an ellipse's closely)."""
     area = moments["m00"]
-    cov = np.array([[moments["mu20"], moments["mu11"]], [moments["mu11"], moments["mu02"]]]) / area
-    centre = np.array([moments["m10"], moments["m01"]]) / area
-    d = contour.reshape(-1, 2) - centre
-    try:
-        cov_inv = np.linalg.inv(cov)
-    except np.linalg.LinAlgError:
+    a, b, c = moments["mu20"] / area, moments["mu11"] / area, moments["mu02"] / area
+    det = a * c - b * b
+    if det <= 0:
         return np.inf
-    r = 0.5 * np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", d, cov_inv, d), 0.0))
+    d = contour.reshape(-1, 2) - (moments["m10"] / area, moments["m01"] / area)
+    dx, dy = d[:, 0], d[:, 1]
+    q = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det
+    r = 0.5 * np.sqrt(np.maximum(q, 0.0))
     return float(np.sqrt(np.mean((r - 1.0) ** 2)))
 
 
@@ -194,6 +194,7 @@ def _scan_contours(contours, hierarchy, mask, value, rgb, config, scored, retry)
                 hole = contours[child]
             child = hierarchy[child][0]
         candidate = _refine_candidate(
+            moments,
             contour,
             hole,
             value,
@@ -281,7 +282,9 @@ def _combine_centroids(c_disk, c_light, merged: bool, how: str) -> np.ndarray:
     return (c_light - k * c_disk) / (1.0 - k)
 
 
-def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, config, merged=False):
+def _refine_candidate(
+    om, contour, hole, value, rgb, major, minor, area, shape, config, merged=False
+):
     """Colour/contrast/centre checks and the sub-pixel centre; None if rejected.
 
     ``merged``: the disk was cut out of a larger dark region, so its outline is not its own and
@@ -304,7 +307,6 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
         hm = cv2.moments(hole)
         lo, hi = centre_area_ratio_bounds(major, config)
         if hm["m00"] > 0 and lo <= ratio <= hi:
-            om = cv2.moments(contour)
             c_outer = np.array([om["m10"], om["m01"]]) / om["m00"]
             c_hole = np.array([hm["m10"], hm["m01"]]) / hm["m00"]
             has_centre = np.linalg.norm(c_hole - c_outer) <= config.max_centre_offset * major
@@ -335,7 +337,6 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
     if not has_centre and major >= config.min_radius_for_centre_px:
         # A small blob whose light centre blurred below the threshold: its middle must still be
         # clearly lighter than its ink.
-        om = cv2.moments(contour)
         cu, cv_ = om["m10"] / om["m00"] - x0, om["m01"] / om["m00"] - y0
         middle = cv2.getRectSubPix(roi_v, (3, 3), (float(cu), float(cv_)))
         if float(middle.max()) - level_ink < config.min_blurred_centre_contrast * contrast:
@@ -343,7 +344,7 @@ def _refine_candidate(contour, hole, value, rgb, major, minor, area, shape, conf
     if has_centre:
         # Size from the light centre, whose outline is always its own (the disk's may merge with
         # dark pixels around it); its contour runs about half a pixel outside the light pixels.
-        hole_major, hole_minor, _ = _ellipse_axes(cv2.moments(hole))
+        hole_major, hole_minor, _ = _ellipse_axes(hm)
         ratio = station_geometry.FIDUCIAL_RADIUS_M / station_geometry.FIDUCIAL_CENTRE_RADIUS_M
         if hole_major >= 4.0:
             from_centre = ratio * (hole_major - 0.5)
@@ -546,11 +547,46 @@ def detect_fiducials(
     config: BlobDetectorConfig | None = None,
     s_pred_px: np.ndarray | None = None,
     Z_pred: np.ndarray | None = None,
+    roi_hint_px: np.ndarray | None = None,
 ) -> FiducialMatch:
     """One frame: :func:`detect_blob_candidates` then :func:`match_fiducials` (what the
-    BlobDetector system runs each update, and what the ``blobs`` benchmark stage times)."""
+    BlobDetector system runs each update, and what the ``blobs`` benchmark stage times).
+
+    ``roi_hint_px`` (4, 2), where the fiducials are expected (last detection or prediction):
+    search a window around them first (fewer background contours, less time) and the whole
+    image only if that does not give all four.
+    """
     config = config or BlobDetectorConfig()
+    window = _roi_window(roi_hint_px, rgb.shape, config)
+    if window is not None:
+        x0, y0, x1, y1 = window
+        candidates = detect_blob_candidates(rgb[y0:y1, x0:x1], config)
+        for c in candidates:
+            c.centre_px = c.centre_px + (x0, y0)
+        match = match_fiducials(candidates, K, config, s_pred_px, Z_pred)
+        if np.all(match.valid):
+            return match
     return match_fiducials(detect_blob_candidates(rgb, config), K, config, s_pred_px, Z_pred)
+
+
+def _roi_window(hint_px, shape, config: BlobDetectorConfig):
+    """(x0, y0, x1, y1) around the hinted fiducials, or None (no usable hint, or too large)."""
+    if hint_px is None:
+        return None
+    hint = np.asarray(hint_px, dtype=float).reshape(-1, 2)
+    if hint.shape[0] != N_FIDUCIALS or not np.all(np.isfinite(hint)):
+        return None
+    height, width = shape[:2]
+    lo, hi = hint.min(axis=0), hint.max(axis=0)
+    margin = config.roi_margin_px + config.roi_margin_fraction * float(np.max(hi - lo))
+    x0, y0 = (max(int(np.floor(v - margin)), 0) for v in lo)
+    x1 = min(int(np.ceil(hi[0] + margin)), width)
+    y1 = min(int(np.ceil(hi[1] + margin)), height)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    if (x1 - x0) * (y1 - y0) > config.roi_max_area_fraction * width * height:
+        return None
+    return x0, y0, x1, y1
 
 
 # --------------------------------------------------------------------------------------------

@@ -42,7 +42,8 @@ class BlobDetector(LeafSystem):
         - valid (4: 1 = detected and ordered this update, 0 = not)
         - timestamp (1: time [s] of the frame behind the outputs; -1 before the first)
 
-    Each periodic update detects blobs in the colour image, puts them in the order of
+    Each periodic update detects blobs in the colour image (first in a window around the last
+    detection or the prediction, :func:`blobs.detect_fiducials`), puts them in the order of
     ``s_star`` (:func:`blobs.match_fiducials`, gated by the station pose estimate when one is
     connected and valid) and stores the result as discrete state; outputs only copy it.
 
@@ -105,11 +106,15 @@ class BlobDetector(LeafSystem):
         color = self._color.Eval(context).data
         depth_image = self._depth.Eval(context).data
         s_pred, Z_pred = self._prediction(context)
-        candidates = blobs.detect_blob_candidates(color, self._config)
-        match = blobs.match_fiducials(candidates, self._K, self._config, s_pred, Z_pred)
-        valid = match.valid
         old = context.get_discrete_state(self._groups["features_px"]).get_value().reshape(-1, 2)
         old_Z = context.get_discrete_state(self._groups["depths"]).get_value()
+        old_valid = context.get_discrete_state(self._groups["valid"]).get_value()
+        # Look first where the fiducials were (all four found last time) or are predicted.
+        hint = old if np.all(old_valid > 0.5) else s_pred
+        match = blobs.detect_fiducials(
+            color, self._K, self._config, s_pred, Z_pred, roi_hint_px=hint
+        )
+        valid = match.valid
         if s_pred is not None:
             fallback_s, fallback_Z = s_pred, Z_pred
         elif match.method == "layout":
