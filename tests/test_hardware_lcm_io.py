@@ -7,7 +7,6 @@ import time
 import numpy as np
 import pytest
 from drake import lcmt_image, lcmt_image_array
-from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -217,17 +216,22 @@ def test_odometry_to_robot_state_and_thrust_encoder_through_ports():
     out = encoder.GetOutputPort("message").Eval(ctx)
     assert out.zeroed and out.reason == "stale_odometry" and list(out.u) == [0.0] * 4
     np.testing.assert_array_equal(encoder.GetOutputPort("safe_command").Eval(ctx), np.zeros(4))
+    gate.record(encoder.decision(ctx))  # what the publisher does with each message it sends
+    assert gate.current_reason == "stale_odometry" and gate.zeroed_count == 1
 
     status = StatusEncoder(gate, lambda: 5)
     sctx = status.CreateDefaultContext()
     status.GetInputPort("data_age").FixValue(sctx, [0.1, 0.2])
     message = status.GetOutputPort("message").Eval(sctx)
-    assert message.phase == "" and math.isnan(message.weight_pbvs)
+    assert message.phase == "STANDBY" and math.isnan(message.weight_pbvs)
     assert message.malformed_messages == 5 and message.odometry_age_s == pytest.approx(0.1)
-    status.GetInputPort("phase").FixValue(sctx, AbstractValue.Make("DOCK"))
+    assert message.abort_reason == "stale_odometry"  # the gate's reason stands in
+    status.GetInputPort("phase").FixValue(sctx, [2.0])
     status.GetInputPort("weights").FixValue(sctx, [0.3, 0.7])
+    status.GetInputPort("abort_reason").FixValue(sctx, [1.0])
     message = status.GetOutputPort("message").Eval(sctx)
     assert message.phase == "DOCK" and message.weight_ibvs == pytest.approx(0.7)
+    assert message.abort_reason == "features_lost"
     assert isinstance(status_t.decode(message.encode()), status_t)
 
 
@@ -379,8 +383,12 @@ def test_ctrl_c_stops_cleanly_with_zero_commands():
     timer.start()
     try:
         summary = run_hardware(
-            scenario, duration_s=5.0, controller="hold", preflight_timeout_s=5.0,
-            out=io.StringIO(), drake_lcm=drake_lcm,
+            scenario,
+            duration_s=5.0,
+            controller="hold",
+            preflight_timeout_s=5.0,
+            out=io.StringIO(),
+            drake_lcm=drake_lcm,
         )
     finally:
         timer.cancel()

@@ -56,7 +56,8 @@ class HardwareIo:
     mavlink: object = None  # MavlinkRobotIo
     thrust_channel: str = ""
     systems: dict = field(default_factory=dict)
-    # Optional inputs of the status message: phase (str), weights (2), abort_reason (str).
+    # Optional inputs of the status message: phase (1, Phase code), weights (2: w_p, w_s),
+    # abort_reason (1, AbortReason code) -- the DockingSupervisor and scheduler outputs.
     status_phase: object = None
     status_weights: object = None
     status_abort_reason: object = None

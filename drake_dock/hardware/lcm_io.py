@@ -572,6 +572,24 @@ class ThrustCommandEncoder(LeafSystem):
         output.set_value(message)
 
 
+def _phase_text(code: float) -> str:
+    from drake_dock.control.supervisor_logic import Phase
+
+    try:
+        return Phase(int(round(code))).name
+    except ValueError:
+        return f"PHASE_{code:g}"
+
+
+def _abort_text(code: float) -> str:
+    from drake_dock.control.supervisor_logic import AbortReason
+
+    try:
+        return AbortReason(int(round(code))).text
+    except ValueError:
+        return f"reason_{code:g}"
+
+
 class StatusEncoder(LeafSystem):
     """Status of the run as ``status_t`` (phase, weights, abort reason, data ages).
 
@@ -580,14 +598,15 @@ class StatusEncoder(LeafSystem):
         name: StatusEncoder
         input_ports:
         - data_age (2)
-        - phase (str, optional)
+        - phase (1: DockingSupervisor's Phase code; optional)
         - weights (2: w_p, w_s; optional)
-        - abort_reason (str, optional)
+        - abort_reason (1: DockingSupervisor's AbortReason code; optional)
         output_ports:
         - message (status_t)
 
-    Unconnected optional inputs read as "" / NaN; the gate's current zeroing reason stands in
-    for an unconnected abort_reason.
+    Codes are sent as text (ACQUIRE, ..., ABORT; features_lost, ...). Unconnected optional inputs
+    read as "STANDBY" / NaN weights, and the gate's current zeroing reason stands in for an
+    unconnected abort_reason (or an abort reason of none while the gate zeroes).
     """
 
     def __init__(self, gate, malformed_count):
@@ -595,9 +614,9 @@ class StatusEncoder(LeafSystem):
         self._gate = gate
         self._malformed_count = malformed_count
         self._age = self.DeclareVectorInputPort("data_age", 2)
-        self._phase = self.DeclareAbstractInputPort("phase", AbstractValue.Make(""))
+        self._phase = self.DeclareVectorInputPort("phase", 1)
         self._weights = self.DeclareVectorInputPort("weights", 2)
-        self._abort = self.DeclareAbstractInputPort("abort_reason", AbstractValue.Make(""))
+        self._abort = self.DeclareVectorInputPort("abort_reason", 1)
         self.DeclareAbstractOutputPort(
             "message", lambda: AbstractValue.Make(status_t()), self._calc_message
         )
@@ -605,16 +624,17 @@ class StatusEncoder(LeafSystem):
     def _calc_message(self, context, output):
         message = status_t()
         message.timestamp_us = wall_time_us()
-        message.phase = self._phase.Eval(context) if self._phase.HasValue(context) else ""
+        if self._phase.HasValue(context):
+            message.phase = _phase_text(self._phase.Eval(context)[0])
+        else:
+            message.phase = "STANDBY"
         if self._weights.HasValue(context):
             weights = self._weights.Eval(context)
             message.weight_pbvs, message.weight_ibvs = float(weights[0]), float(weights[1])
         else:
             message.weight_pbvs = message.weight_ibvs = math.nan
-        if self._abort.HasValue(context):
-            message.abort_reason = self._abort.Eval(context)
-        else:
-            message.abort_reason = self._gate.current_reason or ""
+        reason = _abort_text(self._abort.Eval(context)[0]) if self._abort.HasValue(context) else ""
+        message.abort_reason = reason or self._gate.current_reason or ""
         age = self._age.Eval(context)
         message.odometry_age_s, message.camera_age_s = float(age[0]), float(age[1])
         message.malformed_messages = int(self._malformed_count())
