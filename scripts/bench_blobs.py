@@ -8,7 +8,8 @@
   the projected fiducial centres: RMS pixel error.
 * Ordering over random in-view poses on synthetic projection-based images: wrong / missing.
 * Time of blobs.detect_fiducials per frame on the renders: wall-clock median and p95, and the
-  process CPU time (less sensitive to other load on the machine).
+  process CPU time (less sensitive to other load on the machine); and the wall-clock median
+  when tracking (search window around the last features).
 """
 
 import argparse
@@ -43,7 +44,7 @@ def main() -> int:
     X_WS = geometry.X_WS_from_planar(st.x, st.y, st.yaw_rad)
     x_face = station_geometry.fiducial_centres_S()[0, 0]
     report: dict = {"accuracy": {}, "ordering": {}, "timing_ms": {}}
-    times, cpu_times = [], []
+    times, cpu_times, window_times = [], [], []
     blobs.detect_fiducials(np.zeros((480, 640, 3), np.uint8), scenario.camera.intrinsics())
 
     def run(color, K):
@@ -75,6 +76,9 @@ def main() -> int:
                 ("dim_x0.35", (noisy * 0.35).astype(np.uint8)),
                 ("blur_sigma1.5", cv2.GaussianBlur(noisy, (0, 0), 1.5)),
             )
+            t0 = time.perf_counter()
+            blobs.detect_fiducials(noisy, frame.K, config, roi_hint_px=s_true)
+            window_times.append(1e3 * (time.perf_counter() - t0))
             for key, color in variants:
                 match = run(color, frame.K)
                 err = np.linalg.norm(match.s_px - s_true, axis=1)
@@ -122,6 +126,7 @@ def main() -> int:
         "median": float(np.median(times)),
         "p95": float(np.percentile(times, 95)),
         "cpu_median": float(np.median(cpu_times)),
+        "tracking_window_median": float(np.median(window_times)),
         "n": len(times),
     }
     print("timing_ms", json.dumps(report["timing_ms"]))
