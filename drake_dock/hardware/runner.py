@@ -52,6 +52,7 @@ def build_hardware_diagram(scenario, controller: str = "auto", drake_lcm=None) -
         else:
             controller = "autonomy"
             add_autonomy(builder, scenario, ports, systems, {}, None)
+            _connect_status_inputs(builder, ports.hardware, systems)
     if controller in ("hold", "zero"):
         from drake_dock.hardware.standin_controller import StandInController
 
@@ -70,7 +71,34 @@ def build_hardware_diagram(scenario, controller: str = "auto", drake_lcm=None) -
     return HardwareDiagram(diagram, ports, controller, systems)
 
 
-def preflight(hardware: HardwareDiagram) -> dict[str, bool | None]:
+def _find_output(systems: dict, name: str):
+    """The first output port called ``name`` among the autonomy side's systems (or None)."""
+    for system in systems.values():
+        if hasattr(system, "HasOutputPort") and system.HasOutputPort(name):
+            return system.GetOutputPort(name)
+    return None
+
+
+def _connect_status_inputs(builder, io, systems: dict) -> None:
+    """Wire the supervisor's phase / abort reason and the scheduler's weights into the status."""
+    for name, port in (
+        ("phase", io.status_phase),
+        ("weights", io.status_weights),
+        ("abort_reason", io.status_abort_reason),
+    ):
+        source = _find_output(systems, name)
+        if source is not None and source.size() == port.size():
+            builder.Connect(source, port)
+
+
+def _autonomy_value(hardware: HardwareDiagram, context, name: str):
+    port = _find_output(hardware.systems, name) if hardware.controller == "autonomy" else None
+    if port is None:
+        return None
+    return port.Eval(port.get_system().GetMyContextFromRoot(context))
+
+
+def preflight(hardware: HardwareDiagram, context=None) -> dict[str, bool | None]:
     """The checks before any thrust; None = not applicable to this controller."""
     io = hardware.io
     safety = io.gate.safety
@@ -83,19 +111,40 @@ def preflight(hardware: HardwareDiagram) -> dict[str, bool | None]:
     }
     if io.mavlink is not None:
         checks["link_up"] = io.mavlink.bridge.link_ok()
+    if context is not None:
+        phase = _autonomy_value(hardware, context, "phase")
+        if phase is not None:  # ACQUIRE 0 -> ALIGN 1, DOCK 2, DOCKED 3; ABORT 4 fails
+            checks["station_acquired"] = bool(1 <= round(phase[0]) <= 3)
+        solve_ms = _autonomy_value(hardware, context, "solve_time_ms")
+        if solve_ms is not None:  # warm once the controller has solved at least once
+            checks["solver_warm"] = bool(solve_ms[0] > 0)
     return checks
 
 
-def status_line(hardware: HardwareDiagram, t: float) -> str:
+def status_line(hardware: HardwareDiagram, t: float, context=None) -> str:
+    """One line: phase, data ages, features, solve time, counters."""
+    from drake_dock.hardware.lcm_io import _phase_text
+
     io = hardware.io
     odometry_age, camera_age = io.data_age()
     gate = io.gate
     phase = "ARMED" if gate.armed else "STANDBY"
+    features = solve = "n/a"
+    if context is not None:
+        code = _autonomy_value(hardware, context, "phase")
+        if code is not None:
+            phase = _phase_text(code[0])
+        valid = _autonomy_value(hardware, context, "features_valid")
+        if valid is not None:
+            features = f"{int(sum(v > 0.5 for v in valid))}/{len(valid)}"
+        solve_ms = _autonomy_value(hardware, context, "solve_time_ms")
+        if solve_ms is not None:
+            solve = f"{solve_ms[0]:.1f}ms"
     if gate.current_reason and gate.armed:
-        phase = f"ZERO({gate.current_reason})"
+        phase = f"{phase}+ZERO({gate.current_reason})"
     return (
         f"t={t:7.1f}s  phase={phase:<24} pose_age={_ms(odometry_age)}  "
-        f"camera_age={_ms(camera_age)}  features_valid=n/a  solve=n/a  "
+        f"camera_age={_ms(camera_age)}  features_valid={features}  solve={solve}  "
         f"malformed={io.malformed_count()}  cmds={gate.sent_count} zeroed={gate.zeroed_count}"
     )
 
@@ -115,6 +164,8 @@ def run_hardware(
 ) -> dict:
     """Run a hardware session; returns a summary dict (also on Ctrl-C)."""
     hardware = build_hardware_diagram(scenario, controller, drake_lcm)
+    if hardware.controller == "autonomy":
+        _log.warning("autonomy side: preflight waits for the station (phase past ACQUIRE)")
     io = hardware.io
     io.gate.disarm()
     simulator = Simulator(hardware.diagram)
@@ -135,7 +186,7 @@ def run_hardware(
         checks = preflight(hardware)
         while time.monotonic() - start < preflight_timeout_s:
             simulator.AdvanceTo(context.get_time() + 0.1)
-            checks = preflight(hardware)
+            checks = preflight(hardware, context)
             if all(v is not False for v in checks.values()):
                 break
         summary["preflight"] = checks
@@ -153,7 +204,7 @@ def run_hardware(
             simulator.AdvanceTo(min(context.get_time() + 0.1, t_end))
             if context.get_time() >= next_status:
                 next_status = context.get_time() + 1.0
-                print(status_line(hardware, context.get_time()), file=out, flush=True)
+                print(status_line(hardware, context.get_time(), context), file=out, flush=True)
     except KeyboardInterrupt:
         summary["stopped_by"] = "ctrl_c"
     finally:
