@@ -51,7 +51,9 @@ def build_hardware_diagram(scenario, controller: str = "auto", drake_lcm=None) -
             controller = "hold"
         else:
             controller = "autonomy"
-            add_autonomy(builder, scenario, ports, systems, {}, None)
+            thrust_port = add_autonomy(builder, scenario, ports, systems, {}, None)
+            if thrust_port is not None and not builder.IsConnectedOrExported(ports.thrust_command):
+                builder.Connect(thrust_port, ports.thrust_command)
             _connect_status_inputs(builder, ports.hardware, systems)
     if controller in ("hold", "zero"):
         from drake_dock.hardware.standin_controller import StandInController
