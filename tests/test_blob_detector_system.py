@@ -179,3 +179,16 @@ def test_wired_to_the_simulated_robot_side():
     assert np.all(out["valid"] == 1)
     np.testing.assert_allclose(out["features_px"].reshape(-1, 2), s_true, atol=0.6)
     np.testing.assert_allclose(out["depths"], Z_true, atol=0.02)
+
+
+def test_timestamp_is_the_image_time_when_connected():
+    pose = robot_pose_in_front(1.0)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    system = BlobDetector(K)
+    context = fixed_context(system, frame, pose)
+    context.SetTime(2.0)
+    run_update(system, context)
+    assert outputs(system, context)["timestamp"][0] == 2.0
+    system.GetInputPort("image_time").FixValue(context, [1.9667])
+    run_update(system, context)
+    assert outputs(system, context)["timestamp"][0] == 1.9667

@@ -35,12 +35,14 @@ class BlobDetector(LeafSystem):
         - depth_image (ImageDepth32F, metres)
         - robot_state (6: x, y, yaw, vx, vy, omega; map frame)
         - station_pose_estimate (abstract, optional: object with X_WS and valid, or None)
+        - image_time (1, optional: time [s] the images were taken, e.g. SensorNoise.frame_time)
         output_ports:
         - features_px (8: u1, v1, ..., u4, v4 [px], in the order of s_star)
         - features_normalized (8: x1, y1, ... = ((u - cx)/fx, (v - cy)/fy))
         - depths (4 [m])
         - valid (4: 1 = detected and ordered this update, 0 = not)
-        - timestamp (1: time [s] of the frame behind the outputs; -1 before the first)
+        - timestamp (1: time [s] of the frame behind the outputs: image_time when connected,
+          else the time of the update; -1 before the first)
 
     Each periodic update detects blobs in the colour image (first in a window around the last
     detection or the prediction, :func:`blobs.detect_fiducials`), puts them in the order of
@@ -67,6 +69,7 @@ class BlobDetector(LeafSystem):
         self._estimate = self.DeclareAbstractInputPort(
             "station_pose_estimate", AbstractValue.Make(None)
         )
+        self._image_time = self.DeclareVectorInputPort("image_time", 1)
         s_star, Z_star = features.desired_features(self._K)
         self._groups = {}
         for name, init in (
@@ -133,5 +136,10 @@ class BlobDetector(LeafSystem):
         )
         discrete_state.get_mutable_vector(g["depths"]).SetFromVector(Z)
         discrete_state.get_mutable_vector(g["valid"]).SetFromVector(valid.astype(float))
-        discrete_state.get_mutable_vector(g["timestamp"]).SetFromVector([context.get_time()])
+        stamp = (
+            float(self._image_time.Eval(context)[0])
+            if self._image_time.HasValue(context)
+            else context.get_time()
+        )
+        discrete_state.get_mutable_vector(g["timestamp"]).SetFromVector([stamp])
         return EventStatus.Succeeded()
