@@ -397,3 +397,45 @@ def test_ctrl_c_stops_cleanly_with_zero_commands():
     last = stop_messages[-3:]
     assert len(last) == 3 and all(m.reason == "stop" and m.zeroed for m in last)
     assert all(list(m.u) == [0.0] * 4 for m in stop_messages)  # never armed: only zeros
+
+
+def test_runner_reads_the_autonomy_side_when_present(monkeypatch):
+    """With an autonomy side (a stand-in module here), the preflight and the status line use its
+    phase, features and solve time, and the status message gets its phase."""
+    import sys
+    import types
+
+    from pydrake.systems.framework import LeafSystem
+
+    from drake_dock.hardware.runner import build_hardware_diagram, preflight, status_line
+
+    class FakeAutonomy(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetFromVector([1.0]))
+            self.DeclareVectorOutputPort(
+                "features_valid", 4, lambda c, o: o.SetFromVector([1, 1, 0, 1])
+            )
+            self.DeclareVectorOutputPort("solve_time_ms", 1, lambda c, o: o.SetFromVector([3.5]))
+            self.DeclareVectorOutputPort("thrust", 4, lambda c, o: o.SetFromVector([0.1] * 4))
+
+    def add_autonomy(builder, scenario, ports, systems, loggers, meshcat, **kwargs):
+        fake = builder.AddSystem(FakeAutonomy())
+        systems["supervisor"] = fake
+        return fake.GetOutputPort("thrust")
+
+    module = types.ModuleType("drake_dock.autonomy")
+    module.add_autonomy = add_autonomy
+    monkeypatch.setitem(sys.modules, "drake_dock.autonomy", module)
+    hardware = build_hardware_diagram(Scenario(io="lcm"), "auto", DrakeLcm("memq://"))
+    assert hardware.controller == "autonomy"
+    context = hardware.diagram.CreateDefaultContext()
+    checks = preflight(hardware, context)
+    assert checks["station_acquired"] is True and checks["solver_warm"] is True
+    assert checks["odometry_fresh"] is False  # no data in this test
+    line = status_line(hardware, 0.0, context)
+    assert "phase=ALIGN" in line and "features_valid=3/4" in line and "solve=3.5ms" in line
+    status = hardware.io.systems["status_encoder"]
+    message = status.GetOutputPort("message").Eval(status.GetMyContextFromRoot(context))
+    assert message.phase == "ALIGN"
+    hardware.io.close()
