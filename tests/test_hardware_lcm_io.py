@@ -439,3 +439,29 @@ def test_runner_reads_the_autonomy_side_when_present(monkeypatch):
     message = status.GetOutputPort("message").Eval(status.GetMyContextFromRoot(context))
     assert message.phase == "ALIGN"
     hardware.io.close()
+
+
+def test_stale_camera_alone_zeroes_the_command():
+    """Odometry keeps coming, the camera stops: zero (stale_camera) once the newest frame is
+    older than max_camera_age_s (0.5 s)."""
+    scenario, drake_lcm, ports, simulator, sent = _lcm_robot_side()
+    channels = scenario.lcm
+    context = simulator.get_mutable_context()
+    t_camera_stop = None
+    for k in range(50):  # 1.0 s paced: frames for 0.3 s, odometry throughout
+        drake_lcm.Publish(
+            channels.odometry_channel,
+            make_odometry_message([0, 0, 0, 0, 0, 0], sequence=k).encode(),
+        )
+        if k < 15:
+            drake_lcm.Publish(channels.rgbd_channel, make_image_array(*_frame()).encode())
+        elif t_camera_stop is None:
+            t_camera_stop = time.monotonic()
+        simulator.AdvanceTo(context.get_time() + 0.02)
+    drake_lcm.HandleSubscriptions(0)
+    ports.hardware.close()
+    before = [m for t, m in sent if t < t_camera_stop]
+    assert any(not m.zeroed for m in before)
+    limit = scenario.hardware.safety.max_camera_age_s
+    late = [m for t, m in sent if t > t_camera_stop + limit + 0.05]
+    assert late and all(m.zeroed and m.reason == "stale_camera" for m in late)
