@@ -22,6 +22,7 @@ import math
 import time
 import zlib
 from dataclasses import dataclass
+from io import BytesIO
 
 import numpy as np
 from drake import lcmt_header, lcmt_image, lcmt_image_array
@@ -227,6 +228,17 @@ def decode_image_array(message: lcmt_image_array) -> RgbdFrame:
     return RgbdFrame(rgba, depth_m, int(message.header.utime))
 
 
+def decode_exact(lcm_type, data: bytes):
+    """Decode an LCM message that must fill ``data`` exactly (no missing or trailing bytes)."""
+    buffer = BytesIO(data)
+    if buffer.read(8) != lcm_type._get_packed_fingerprint():
+        raise MalformedMessage(f"not a {lcm_type.__name__} (fingerprint)")
+    message = lcm_type._decode_one(buffer)
+    if buffer.tell() != len(data):
+        raise MalformedMessage(f"{lcm_type.__name__} has {len(data) - buffer.tell()} extra bytes")
+    return message
+
+
 class _ChannelBook:
     """Shared accounting of the safe decoders: stats, warnings (rate-limited), gate."""
 
@@ -278,10 +290,7 @@ class SafeLcmSerializer(SerializerInterface):
         stats = self.book.stats
         stats.decoded += 1
         try:
-            data = bytes(message_bytes)
-            message = self._type.decode(data)
-            if len(message.encode()) != len(data):
-                raise MalformedMessage("message has trailing bytes")
+            message = decode_exact(self._type, bytes(message_bytes))
             if self._validate is not None:
                 self._validate(message)
             if self._convert is not None:

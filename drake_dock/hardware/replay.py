@@ -16,8 +16,8 @@ from drake import lcmt_image_array
 from drake_dock.config.hardware import LcmConfig
 from drake_dock.hardware.event_log import MAVLINK_RX_CHANNEL, MAVLINK_TX_CHANNEL, read_events
 from drake_dock.hardware.lcm_io import (
+    decode_exact,
     decode_image_array,
-    validate_image_array,
     validate_odometry,
     validate_thrust_command,
 )
@@ -65,13 +65,11 @@ def analyze_log(path: str | Path, channels: LcmConfig | None = None) -> dict:
         times[channel].append(utime)
         try:
             if channel == channels.odometry_channel:
-                message = odometry_t.decode(data)
+                message = decode_exact(odometry_t, data)
                 validate_odometry(message)
                 odometry_receipt_us.setdefault(int(message.sequence), utime)
             elif channel == channels.rgbd_channel:
-                image_array = lcmt_image_array.decode(data)
-                validate_image_array(image_array, encoded_size=len(data))
-                decode_image_array(image_array)
+                decode_image_array(decode_exact(lcmt_image_array, data))
             elif channel == channels.thrust_channel:
                 message = thrust_command_t.decode(data)
                 validate_thrust_command(message)
