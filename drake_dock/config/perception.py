@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 class PreprocessConfig:
     """Depth image -> station cloud in the map frame (thesis 5.1, Fig. 5.2)."""
 
-    # Keep every k-th pixel in u and v before back-projection (1 = all 640 x 480 pixels). The voxel
-    # grid below averages the rest away, so 2 loses nothing at 0.012 m voxels beyond ~0.5 m range.
-    pixel_stride: int = 2
+    # Keep every k-th pixel in u and v in the first pass (1 = all 640 x 480 pixels): 3 still puts
+    # a point every 0.012 m at 2 m range, and the tracking pass below reads every pixel anyway.
+    pixel_stride: int = 3
     # Depth returns outside [min, max] are dropped [m].
     depth_min_m: float = 0.15
     depth_max_m: float = 5.0
@@ -22,7 +22,7 @@ class PreprocessConfig:
     # RANSAC plane removal: inlier distance [m], iterations, at most this many planes removed, and a
     # plane must hold at least this many points to be removed.
     plane_distance_m: float = 0.012
-    plane_ransac_iterations: int = 200
+    plane_ransac_iterations: int = 100
     max_planes: int = 4
     plane_min_points: int = 200
     # Orientation constraint: a floor plane's normal is within this angle of +z; a wall's normal is
@@ -38,10 +38,16 @@ class PreprocessConfig:
     # Statistical outlier removal: neighbours considered and the std-ratio threshold.
     outlier_neighbours: int = 16
     outlier_std_ratio: float = 2.0
-    # Keep only the largest Euclidean cluster (DBSCAN, eps [m]); 0 disables the step.
+    # Keep the largest Euclidean cluster (DBSCAN, eps [m]; 0 disables the step) and the clusters
+    # whose centroid lies within cluster_merge_radius_m of its centroid [m].
     cluster_eps_m: float = 0.05
+    cluster_merge_radius_m: float = 0.45
     # Fewer points than this after filtering -> the cloud is flagged invalid.
     min_points: int = 60
+    # Tracking cloud (second pass at full resolution inside the station's image rectangle,
+    # widened by the margin [px]): its voxel size [m]; 0 = track on the 0.012 m cloud.
+    tracking_voxel_size_m: float = 0.006
+    tracking_margin_px: int = 4
 
 
 @dataclass
@@ -50,30 +56,42 @@ class GoIcpConfig:
     the name ends in _m."""
 
     # At most this many data points go into the branch-and-bound (random subsample) [-].
-    max_data_points: int = 500
+    max_data_points: int = 300
     # Trim factor r of (2.40): the fraction of worst data points ignored [-].
     trim_fraction: float = 0.1
-    # Stop when best error - lowest lower bound < mse_threshold * inliers (normalised units^2).
-    mse_threshold: float = 0.001
+    # Stop when best error - lowest lower bound < mse_threshold * inliers (normalised units^2, as
+    # the original's MSEThresh; 6e-4 is a ~1 cm RMS distance for the station's 0.4 m radius).
+    mse_threshold: float = 6e-4
     # Translation domain: a cube of this half-width around the origin of the normalised frame.
     translation_half_width: float = 1.0
     # Distance-transform grid: nodes per axis, covering +-extent * model radius around the model
-    # centroid. Cached on disk under ~/.cache/drake_dock/ keyed by model and grid.
+    # centroid (1.25: 8 mm nodes for the station). Outside it a lookup is the border's value plus
+    # the distance to the border. Cached on disk under ~/.cache/drake_dock/, keyed by model+grid.
     dt_grid_size: int = 128
-    dt_extent_factor: float = 2.0
+    dt_extent_factor: float = 1.25
     # Add the grid's worst-case lookup error (h*sqrt(3)) to the bounds' uncertainty radius, so that
     # the lower bounds hold for exact closest-point distances, not just the grid's (slower).
     rigorous_bounds: bool = False
+    # Node budgets of one inner (translation) search: the lower-bound search returns a valid
+    # bound however it stops; the upper-bound search only proposes a candidate for local ICP.
+    max_lower_bound_nodes: int = 100
+    max_upper_bound_nodes: int = 30
+    # Upper-bound seeding: local ICP from the best-scoring centres of the rotation boxes this many
+    # splits below the root (3: 22.5 deg boxes), at most seed_icp_runs of them; 0 disables.
+    seed_depth: int = 3
+    seed_icp_runs: int = 8
     # Local ICP run whenever a better upper bound appears: iterations and convergence tolerance.
     icp_iterations: int = 30
     icp_tolerance: float = 1e-6
+    # Final polish: trimmed ICP on all data points (metres) after the search, iterations.
+    polish_iterations: int = 40
     # Planar prior (option on top of full SO(3)): yaw over [-180, 180] deg, roll and pitch bounded
     # by this [deg], translation z fixed by the common floor to +- planar_z_margin_m.
     planar_prior: bool = False
     planar_tilt_deg: float = 3.0
     planar_z_margin_m: float = 0.03
     # Wall-clock limit of one registration [s] (returns the best so far, flagged unconverged).
-    time_limit_s: float = 10.0
+    time_limit_s: float = 3.0
     # Seed of the data subsample.
     seed: int = 0
 
@@ -96,9 +114,11 @@ class GicpConfig:
 
     # small_gicp (default, faster and more accurate here) or open3d.
     backend: str = "small_gicp"
-    # Correspondence distance [m] and iteration limit of one refinement.
-    max_correspondence_distance_m: float = 0.05
-    max_iterations: int = 30
+    # Correspondence distance [m] of the first rounds and of the last, and the iteration limit of
+    # one round.
+    max_correspondence_distance_m: float = 0.08
+    fine_correspondence_distance_m: float = 0.03
+    max_iterations: int = 60
     # Neighbours for the per-point covariances (2.29).
     covariance_neighbours: int = 10
     # A point is an inlier if closer than this to the model after refinement [m]; fitness is the
@@ -112,6 +132,13 @@ class GicpConfig:
     max_yaw_rate_deg_s: float = 90.0
     # Consecutive bad updates before the tracker reports loss and asks for re-initialisation.
     max_bad_updates: int = 3
+    # Rounds of (visible model from the current estimate, GICP) per refinement when the camera
+    # pose is known (gicp.py explains why); spacing of the model cloud for tracking [m].
+    visibility_rounds: int = 2
+    # Make the last round point-to-plane ICP (small_gicp): GICP's wider basin first, then the
+    # plane fit's accuracy (0.05 deg instead of 0.3 deg on the noise-free station at 2 m).
+    final_point_to_plane: bool = True
+    model_spacing_m: float = 0.004
     # At most this many data points per refinement (random subsample; 0 = all).
     max_data_points: int = 3000
 

@@ -1,0 +1,339 @@
+"""Numba kernels of GO-ICP: distance lookups, bounds (2.34)-(2.39) with trimming (2.40), and the
+inner (translation) branch-and-bound.
+
+All points are in the normalised frame of Algorithm 1 (data and model centred, scaled by s). The
+distance transform is stored in metres in the model's frame; a normalised point p reads it at
+``(c_M + p / s - origin) / h`` and the distance is scaled back by s. Boxes (rotation or
+translation domains) are given by centre and per-axis half-widths; a box with half-widths w has
+half-diagonal |w|, which bounds both ||r - r0|| (rotation, Go-ICP's lemma) and ||t - t0||.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _lookup(grid, a, b0, b1, b2, dscale, x, y, z):
+    """Nearest-node distance (normalised units) of a normalised point; clamped outside the grid
+    (plus the distance to the grid's border)."""
+    G = grid.shape[0]
+    fi = x * a + b0
+    fj = y * a + b1
+    fk = z * a + b2
+    i = int(np.floor(fi + 0.5))
+    j = int(np.floor(fj + 0.5))
+    k = int(np.floor(fk + 0.5))
+    out = 0.0
+    if i < 0 or i >= G or j < 0 or j >= G or k < 0 or k >= G:
+        ci = min(max(i, 0), G - 1)
+        cj = min(max(j, 0), G - 1)
+        ck = min(max(k, 0), G - 1)
+        out = np.sqrt((fi - ci) ** 2 + (fj - cj) ** 2 + (fk - ck) ** 2) / a
+        i, j, k = ci, cj, ck
+    return grid[i, j, k] * dscale + out
+
+
+@njit(cache=True)
+def _trimmed_sum(values, K):
+    """Sum of the K smallest entries (2.40)."""
+    n = values.shape[0]
+    if K >= n:
+        return values.sum()
+    return np.partition(values, K - 1)[:K].sum()
+
+
+@njit(cache=True)
+def rodrigues(rx, ry, rz):
+    """Rotation matrix of an angle-axis vector, eq. (2.33)."""
+    theta = np.sqrt(rx * rx + ry * ry + rz * rz)
+    R = np.eye(3)
+    if theta < 1e-12:
+        return R
+    kx, ky, kz = rx / theta, ry / theta, rz / theta
+    c, s = np.cos(theta), np.sin(theta)
+    v = 1.0 - c
+    R[0, 0] = c + kx * kx * v
+    R[0, 1] = kx * ky * v - kz * s
+    R[0, 2] = kx * kz * v + ky * s
+    R[1, 0] = ky * kx * v + kz * s
+    R[1, 1] = c + ky * ky * v
+    R[1, 2] = ky * kz * v - kx * s
+    R[2, 0] = kz * kx * v - ky * s
+    R[2, 1] = kz * ky * v + kx * s
+    R[2, 2] = c + kz * kz * v
+    return R
+
+
+@njit(cache=True)
+def trimmed_error(points, t, K, grid, a, b, dscale):
+    """Trimmed SSE (2.39)-(2.40) of already-rotated normalised points translated by t."""
+    n = points.shape[0]
+    e = np.empty(n)
+    for i in range(n):
+        d = _lookup(
+            grid,
+            a,
+            b[0],
+            b[1],
+            b[2],
+            dscale,
+            points[i, 0] + t[0],
+            points[i, 1] + t[1],
+            points[i, 2] + t[2],
+        )
+        e[i] = d * d
+    return _trimmed_sum(e, K)
+
+
+@njit(cache=True)
+def box_bounds(points, rot_unc, t0, trans_unc, tol, K, grid, a, b, dscale, work):
+    """(E_centre, E_lower) of (2.37)-(2.39) with trimming, for rotated points, per-point rotation
+    uncertainty ``rot_unc`` (2.35), a translation box centred at t0 with uncertainty radius
+    ``trans_unc`` (2.36), and lookup tolerance ``tol`` (added to the lower bound's radius, and to
+    the centre's when rotation is uncertain). The K points of least centre error are the K of
+    least lower-bound error too (both are monotone in the same distance), so one selection
+    serves both sums, as in the original. ``work`` is an (N,) scratch array."""
+    n = points.shape[0]
+    for i in range(n):
+        d = _lookup(
+            grid,
+            a,
+            b[0],
+            b[1],
+            b[2],
+            dscale,
+            points[i, 0] + t0[0],
+            points[i, 1] + t0[1],
+            points[i, 2] + t0[2],
+        )
+        u = d - rot_unc[i]
+        if rot_unc[i] > 0.0:
+            u -= tol
+        work[i] = u if u > 0.0 else 0.0
+    if K < n:
+        sel = np.partition(work, K - 1)
+    else:
+        sel = work
+    ub = 0.0
+    lb = 0.0
+    radius = trans_unc + tol
+    for i in range(K):
+        u = sel[i]
+        ub += u * u
+        low = u - radius
+        if low > 0.0:
+            lb += low * low
+    return ub, lb
+
+
+@njit(cache=True)
+def _split_axes(half):
+    """Which axes of a box to halve: those longer than half the longest (cubes split in 8)."""
+    m = max(half[0], max(half[1], half[2]))
+    return half[0] > 0.5 * m, half[1] > 0.5 * m, half[2] > 0.5 * m
+
+
+@njit(cache=True)
+def inner_bnb(
+    points,
+    rot_unc,
+    t_centre,
+    t_half,
+    opt_error,
+    sse_threshold,
+    tol,
+    K,
+    grid,
+    a,
+    b,
+    dscale,
+    lower_mode,
+    max_nodes,
+):
+    """Translation branch-and-bound for rotated points (Go-ICP's inner search).
+
+    With ``rot_unc`` all zero it finds the best translation for the rotation at the cube centre
+    (an upper bound for the rotation cube); with the rotation cube's uncertainties it returns a
+    lower bound of the cube (``lower_mode``). Starts from the best error so far ``opt_error``.
+
+    Returns (error, best translation, nodes expanded). In upper-bound mode the error is the least
+    attained one (min(opt_error, found)): the search may stop after ``max_nodes`` expansions, as
+    it only proposes a candidate that local ICP then polishes. In lower-bound mode the error is
+    min(found, least lower bound still queued), a valid lower bound however the search stopped
+    (threshold, node limit); ``opt_error`` returned means nothing in the domain beats it.
+    """
+    best = opt_error
+    best_t = t_centre.copy()
+    heap = [(0.0, t_centre[0], t_centre[1], t_centre[2], t_half[0], t_half[1], t_half[2])]
+    expanded = 0
+    child_t = np.empty(3)
+    child_h = np.empty(3)
+    work = np.empty(points.shape[0])
+    while len(heap) > 0:
+        node = heapq.heappop(heap)
+        lb_node = node[0]
+        if best - lb_node < sse_threshold or expanded >= max_nodes:
+            if lower_mode and lb_node < best:
+                best = lb_node  # queued boxes may still hold lower values
+            break
+        expanded += 1
+        hx, hy, hz = node[4], node[5], node[6]
+        sx, sy, sz = _split_axes(np.array([hx, hy, hz]))
+        nx = 2 if sx else 1
+        ny = 2 if sy else 1
+        nz = 2 if sz else 1
+        child_h[0] = hx * 0.5 if sx else hx
+        child_h[1] = hy * 0.5 if sy else hy
+        child_h[2] = hz * 0.5 if sz else hz
+        trans_unc = np.sqrt(child_h[0] ** 2 + child_h[1] ** 2 + child_h[2] ** 2)
+        for ix in range(nx):
+            for iy in range(ny):
+                for iz in range(nz):
+                    child_t[0] = node[1] + ((2 * ix - 1) * child_h[0] if sx else 0.0)
+                    child_t[1] = node[2] + ((2 * iy - 1) * child_h[1] if sy else 0.0)
+                    child_t[2] = node[3] + ((2 * iz - 1) * child_h[2] if sz else 0.0)
+                    ub, lb = box_bounds(
+                        points, rot_unc, child_t, trans_unc, tol, K, grid, a, b, dscale, work
+                    )
+                    if ub < best:
+                        best = ub
+                        best_t[:] = child_t
+                    if lb >= best:
+                        continue
+                    heapq.heappush(
+                        heap,
+                        (
+                            lb,
+                            child_t[0],
+                            child_t[1],
+                            child_t[2],
+                            child_h[0],
+                            child_h[1],
+                            child_h[2],
+                        ),
+                    )
+    return best, best_t, expanded
+
+
+@njit(cache=True)
+def evaluate_rotation_boxes(
+    data,
+    norms,
+    centres,
+    halves,
+    ball_limit,
+    t_centre,
+    t_half,
+    opt_error,
+    sse_threshold,
+    tol,
+    K,
+    grid,
+    a,
+    b,
+    dscale,
+    max_lower_nodes,
+    max_upper_nodes,
+):
+    """Bounds of rotation boxes (children of one outer node), in order, as Go-ICP's outer loop.
+
+    For each box: skip it if it lies outside the radius-pi ball (``ball_limit`` > 0); the upper
+    bound is the inner search at the box centre, the lower bound the inner search with the
+    rotation uncertainties g_r(x) = 2 sin(min(|w| / 2, pi / 2)) |x| of (2.35) (|w| the box's
+    half-diagonal, sqrt(3) sigma_r for a cube). Returns per box (upper bound, its translation,
+    lower bound, valid flag), the index of the box that improved the best error most (-1 if none)
+    and the number of inner nodes expanded.
+    """
+    C = centres.shape[0]
+    n = data.shape[0]
+    ubs = np.full(C, np.inf)
+    lbs = np.full(C, np.inf)
+    ts = np.zeros((C, 3))
+    valid = np.zeros(C, dtype=np.bool_)
+    improved = -1
+    best = opt_error
+    zeros = np.zeros(n)
+    rotated = np.empty((n, 3))
+    rot_unc = np.empty(n)
+    expanded = 0
+    for c in range(C):
+        r = centres[c]
+        w = np.sqrt(halves[c, 0] ** 2 + halves[c, 1] ** 2 + halves[c, 2] ** 2)
+        if ball_limit > 0.0 and np.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2) - w > ball_limit:
+            continue
+        R = rodrigues(r[0], r[1], r[2])
+        for i in range(n):
+            for k in range(3):
+                rotated[i, k] = R[k, 0] * data[i, 0] + R[k, 1] * data[i, 1] + R[k, 2] * data[i, 2]
+        # Lower bound first: a box it prunes cannot hold a better pose, so its upper bound (the
+        # costlier search, with no uncertainty to prune by) is not needed.
+        angle = min(w / 2.0, np.pi / 2.0)
+        g = 2.0 * np.sin(angle)
+        for i in range(n):
+            rot_unc[i] = g * norms[i]
+        lb, _, e2 = inner_bnb(
+            rotated,
+            rot_unc,
+            t_centre,
+            t_half,
+            best,
+            sse_threshold,
+            tol,
+            K,
+            grid,
+            a,
+            b,
+            dscale,
+            True,
+            max_lower_nodes,
+        )
+        expanded += e2
+        if lb >= best:
+            continue
+        ub, t, e1 = inner_bnb(
+            rotated,
+            zeros,
+            t_centre,
+            t_half,
+            best,
+            sse_threshold,
+            tol,
+            K,
+            grid,
+            a,
+            b,
+            dscale,
+            False,
+            max_upper_nodes,
+        )
+        expanded += e1
+        improved_here = ub < best
+        if improved_here:
+            best = ub
+            improved = c
+        # The box's tie-break key: the error at its centre rotation and the best translation
+        # found for it (``ub`` itself only says "no better than the best" when nothing beat it).
+        ubs[c] = trimmed_error(rotated, t, K, grid, a, b, dscale) if not improved_here else ub
+        ts[c] = t
+        lbs[c] = lb
+        valid[c] = True
+    return ubs, ts, lbs, valid, improved, expanded
+
+
+@njit(cache=True)
+def score_rotations(data, rotations, t, K, grid, a, b, dscale):
+    """Trimmed error of each angle-axis rotation (rows of ``rotations``) at translation t."""
+    n = data.shape[0]
+    out = np.empty(rotations.shape[0])
+    rotated = np.empty((n, 3))
+    for c in range(rotations.shape[0]):
+        R = rodrigues(rotations[c, 0], rotations[c, 1], rotations[c, 2])
+        for i in range(n):
+            for k in range(3):
+                rotated[i, k] = R[k, 0] * data[i, 0] + R[k, 1] * data[i, 1] + R[k, 2] * data[i, 2]
+        out[c] = trimmed_error(rotated, t, K, grid, a, b, dscale)
+    return out

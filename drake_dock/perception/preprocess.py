@@ -1,0 +1,346 @@
+"""Depth image -> station point cloud in the map frame (thesis 2.2, 5.1, Fig. 5.2).
+
+Pipeline (each step a plain function; :func:`preprocess_depth` runs them all):
+
+1. back-project the depth image (metres, optical frame O) with the intrinsics (2.4), vectorised,
+   every ``pixel_stride``-th pixel, and move the points into the map frame with X_WO;
+2. crop to the region of interest (a map-frame box and a range around the camera);
+3. voxel-grid down-sampling (Open3D, 0.012 m leaf, 2.2.1);
+4. RANSAC plane removal with an orientation constraint (2.2.2, 5.1): a plane is removed if its
+   normal is within ``plane_angle_tolerance_deg`` of +z (floor) or of horizontal (wall) and it is
+   large -- the floor anywhere, a wall only if its inliers span more than any side of the station,
+   so the station's own faces (vertical planes too) survive; planes of other orientations stop
+   the search. Points just above a removed floor go with it;
+5. statistical outlier removal, then the largest Euclidean cluster (the station) and the clusters
+   next to it;
+6. a second, full-resolution pass for tracking: only the pixels inside the image rectangle onto
+   which the station cloud projects are back-projected (every pixel), cropped to the station's
+   box and kept near its points, and down-sampled with a finer voxel (GICP's accuracy needs it;
+   GO-ICP works on the 0.012 m cloud of step 5).
+
+Degenerate input (empty, all-NaN or no-return images, too few points left) gives an empty
+:class:`StationCloud` with ``valid = False`` and a reason, never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_dock.config.perception import PreprocessConfig
+
+# A wall candidate must span more than this in its plane [m] (the station's largest side is
+# 0.65 m), so that the station's own vertical faces are never removed as walls.
+MIN_WALL_EXTENT_M = 0.9
+
+
+@dataclass
+class StationCloud:
+    """The preprocessed cloud: points on the station (hopefully only) in the map frame W."""
+
+    # (N, 3) points in W [m]; empty when not valid.
+    points_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # False for an empty or too small cloud; ``reason`` says why.
+    valid: bool = False
+    # Simulation (or sensor) time of the depth image [s].
+    timestamp_s: float = 0.0
+    reason: str = ""
+    # Points after back-projection, after the voxel grid, and removed planes (kind, normal, d).
+    raw_points: int = 0
+    voxel_points: int = 0
+    planes: list = field(default_factory=list)
+    # Camera position in W when the image was taken [m] (for verification / ROI).
+    camera_position_W: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # The finer cloud of step 6 for GICP tracking (W) [m]; equals points_W if the pass is off.
+    tracking_points_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # Pose of the camera (optical frame) in W, 4x4.
+    X_WO: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    @property
+    def points(self) -> np.ndarray:
+        """Alias of ``points_W`` for consumers that take any object with ``points`` (N, 3)."""
+        return self.points_W
+
+
+def depth_to_points_O(
+    depth: np.ndarray,
+    K: np.ndarray,
+    stride: int = 1,
+    depth_min_m: float = 0.0,
+    depth_max_m: float = np.inf,
+    window: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
+    """(N, 3) points in the optical frame O from a depth image [m] (H, W) or (H, W, 1).
+
+    Pixels with no return (NaN, inf, 0) or outside [depth_min_m, depth_max_m] are dropped;
+    ``window = (u0, v0, u1, v1)`` restricts to pixels u0 <= u < u1, v0 <= v < v1. Pixel (u, v)
+    is the ray through ((u - cx) / fx, (v - cy) / fy), Drake's DepthImageToPointCloud convention.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.ndim == 3:
+        depth = depth[..., 0]
+    if depth.ndim != 2 or depth.size == 0:
+        return np.zeros((0, 3))
+    stride = max(1, int(stride))
+    u0, v0, u1, v1 = window or (0, 0, depth.shape[1], depth.shape[0])
+    u0, v0 = max(0, int(u0)), max(0, int(v0))
+    u1, v1 = min(depth.shape[1], int(u1)), min(depth.shape[0], int(v1))
+    if u1 <= u0 or v1 <= v0:
+        return np.zeros((0, 3))
+    z = depth[v0:v1:stride, u0:u1:stride]
+    v, u = np.mgrid[v0:v1:stride, u0:u1:stride]
+    with np.errstate(invalid="ignore"):
+        keep = np.isfinite(z) & (z > max(depth_min_m, 0.0)) & (z <= depth_max_m)
+    z = z[keep].astype(float)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    x = (u[keep] - cx) * z / fx
+    y = (v[keep] - cy) * z / fy
+    return np.column_stack([x, y, z])
+
+
+def transform_points(X_AB: np.ndarray, points_B: np.ndarray) -> np.ndarray:
+    """Points of frame B expressed in A, for a 4x4 X_AB."""
+    return points_B @ X_AB[:3, :3].T + X_AB[:3, 3]
+
+
+def crop_roi(points_W: np.ndarray, config: PreprocessConfig, camera_W: np.ndarray) -> np.ndarray:
+    """Keep points inside the map-frame ROI box and within max_range_m of the camera."""
+    keep = np.ones(len(points_W), dtype=bool)
+    if config.roi_min_m and config.roi_max_m:
+        keep &= np.all(points_W >= np.asarray(config.roi_min_m), axis=1)
+        keep &= np.all(points_W <= np.asarray(config.roi_max_m), axis=1)
+    if config.max_range_m > 0:
+        keep &= np.sum((points_W - camera_W) ** 2, axis=1) <= config.max_range_m**2
+    return points_W[keep]
+
+
+def _o3d_cloud(points: np.ndarray):
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud()
+    cloud.points = o3d.utility.Vector3dVector(np.ascontiguousarray(points, dtype=float))
+    return cloud
+
+
+def voxel_downsample(points: np.ndarray, voxel_size_m: float) -> np.ndarray:
+    """Voxel-grid down-sampling (2.2.1): the centroid of each occupied voxel (Open3D)."""
+    if len(points) == 0 or voxel_size_m <= 0:
+        return points
+    return np.asarray(_o3d_cloud(points).voxel_down_sample(voxel_size_m).points)
+
+
+def classify_plane(normal: np.ndarray, tolerance_deg: float) -> str:
+    """'floor' if the normal is within tolerance of +-z, 'wall' if within tolerance of horizontal,
+    else 'other' (the orientation constraint of 5.1)."""
+    n = np.asarray(normal, dtype=float) / max(np.linalg.norm(normal), 1e-12)
+    tilt = math.degrees(math.acos(min(1.0, abs(n[2]))))  # angle between normal and the z axis
+    if tilt <= tolerance_deg:
+        return "floor"
+    if tilt >= 90.0 - tolerance_deg:
+        return "wall"
+    return "other"
+
+
+def _in_plane_extent(points: np.ndarray, normal: np.ndarray) -> float:
+    """Largest side of the inliers' bounding rectangle within their plane [m]."""
+    n = normal / np.linalg.norm(normal)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    a, b = points @ e1, points @ e2
+    return float(max(np.ptp(a), np.ptp(b))) if len(points) else 0.0
+
+
+def _fit_plane_ransac(
+    points: np.ndarray, distance_m: float, iterations: int, rng: np.random.Generator
+) -> tuple[np.ndarray, float]:
+    """RANSAC plane (2.21)-(2.22), vectorised: every hypothesis scored on one 600-point sample.
+
+    Returns the unit normal and offset d of the best hypothesis (most inliers in the sample).
+    """
+    sample = points if len(points) <= 600 else points[rng.choice(len(points), 600, False)]
+    tri = sample[rng.integers(0, len(sample), size=(iterations, 3))]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # (2.21)
+    lengths = np.linalg.norm(normals, axis=1)
+    ok = lengths > 1e-9
+    normals, tri = normals[ok] / lengths[ok, None], tri[ok]
+    if len(normals) == 0:
+        return np.array([0.0, 0.0, 1.0]), 0.0
+    d = -np.einsum("ij,ij->i", normals, tri[:, 0])
+    scores = (np.abs(sample @ normals.T + d) < distance_m).sum(axis=0)  # (2.22)
+    best = int(np.argmax(scores))
+    return normals[best], float(d[best])
+
+
+def _refine_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through points (normal = smallest principal axis)."""
+    centre = points.mean(axis=0)
+    _, _, Vt = np.linalg.svd(points - centre, full_matrices=False)
+    normal = Vt[2]
+    return normal, float(-normal @ centre)
+
+
+def remove_planes(points: np.ndarray, config: PreprocessConfig, seed: int = 0):
+    """RANSAC plane removal with the orientation constraint (2.19)-(2.22); returns
+    (remaining points, [(kind, normal, d), ...]). Hypotheses are scored on a sample of at most
+    600 points, inliers then taken from all of them and the plane refined by least squares."""
+    rng = np.random.default_rng(seed)
+    removed = []
+    rest = points
+    for _ in range(config.max_planes):
+        if len(rest) < max(config.plane_min_points, 3):
+            break
+        normal, d = _fit_plane_ransac(
+            rest, config.plane_distance_m, config.plane_ransac_iterations, rng
+        )
+        inliers = np.abs(rest @ normal + d) < config.plane_distance_m
+        if inliers.sum() < config.plane_min_points:
+            break
+        normal, d = _refine_plane(rest[inliers])
+        inliers = np.abs(rest @ normal + d) < config.plane_distance_m
+        kind = classify_plane(normal, config.plane_angle_tolerance_deg)
+        if kind == "other":
+            break
+        if kind == "wall" and _in_plane_extent(rest[inliers], normal) < MIN_WALL_EXTENT_M:
+            break  # a station face, not a wall: stop removing
+        mask = ~inliers
+        if kind == "floor":
+            if normal[2] < 0:
+                normal, d = -normal, -d
+            # Everything within the clearance above the floor plane (or below it) goes too.
+            mask &= rest @ normal + d > config.floor_clearance_m
+        rest = rest[mask]
+        removed.append((kind, normal, d))
+    return rest, removed
+
+
+def remove_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
+    """Statistical outlier removal, then the largest DBSCAN cluster (Open3D)."""
+    if len(points) < max(config.outlier_neighbours + 1, 3):
+        return points
+    cloud = _o3d_cloud(points)
+    _, keep = cloud.remove_statistical_outlier(
+        nb_neighbors=config.outlier_neighbours, std_ratio=config.outlier_std_ratio
+    )
+    points = points[np.asarray(keep, dtype=np.int64)]
+    if config.cluster_eps_m > 0 and len(points) >= 3:
+        labels = np.asarray(
+            _o3d_cloud(points).cluster_dbscan(eps=config.cluster_eps_m, min_points=4)
+        )
+        if labels.size and labels.max() >= 0:
+            # The largest cluster is the station; clusters near it are parts of it that the view
+            # separates (the funnel's rim, back posts seen through the frame).
+            count = np.bincount(labels[labels >= 0])
+            centroids = np.array([points[labels == k].mean(axis=0) for k in range(len(count))])
+            near = np.linalg.norm(centroids - centroids[count.argmax()], axis=1)
+            keep_labels = np.flatnonzero(near <= config.cluster_merge_radius_m)
+            points = points[np.isin(labels, keep_labels)]
+    return points
+
+
+def preprocess_points(
+    points_W: np.ndarray,
+    camera_position_W: np.ndarray,
+    config: PreprocessConfig | None = None,
+    timestamp_s: float = 0.0,
+    seed: int = 0,
+) -> StationCloud:
+    """Steps 2-5 on points already in the map frame."""
+    config = config or PreprocessConfig()
+    camera_position_W = np.asarray(camera_position_W, dtype=float).reshape(3)
+    points_W = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    points_W = points_W[np.all(np.isfinite(points_W), axis=1)]
+    out = StationCloud(
+        timestamp_s=timestamp_s, raw_points=len(points_W), camera_position_W=camera_position_W
+    )
+    if len(points_W) == 0:
+        out.reason = "no depth returns"
+        return out
+    pts = crop_roi(points_W, config, camera_position_W)
+    pts = voxel_downsample(pts, config.voxel_size_m)
+    out.voxel_points = len(pts)
+    pts, out.planes = remove_planes(pts, config, seed)
+    pts = remove_outliers(pts, config)
+    if len(pts) < config.min_points:
+        out.reason = f"only {len(pts)} points left (< {config.min_points})"
+        return out
+    out.points_W = pts
+    out.tracking_points_W = pts
+    out.valid = True
+    return out
+
+
+def tracking_cloud(
+    depth: np.ndarray,
+    K: np.ndarray,
+    X_WO: np.ndarray,
+    station_W: np.ndarray,
+    config: PreprocessConfig,
+) -> np.ndarray:
+    """Step 6: every pixel of the station's image rectangle, near the station cloud, fine voxels."""
+    from scipy.spatial import cKDTree
+
+    X_OW = np.linalg.inv(X_WO)
+    p_O = transform_points(X_OW, station_W)
+    p_O = p_O[p_O[:, 2] > 1e-3]
+    if len(p_O) == 0:
+        return station_W
+    u = K[0, 0] * p_O[:, 0] / p_O[:, 2] + K[0, 2]
+    v = K[1, 1] * p_O[:, 1] / p_O[:, 2] + K[1, 2]
+    m = config.tracking_margin_px
+    window = (
+        int(u.min()) - m,
+        int(v.min()) - m,
+        int(np.ceil(u.max())) + m + 1,
+        int(np.ceil(v.max())) + m + 1,
+    )
+    points = transform_points(
+        X_WO, depth_to_points_O(depth, K, 1, config.depth_min_m, config.depth_max_m, window)
+    )
+    if len(points) == 0:
+        return station_W
+    reach = 1.5 * config.voxel_size_m
+    lo, hi = station_W.min(axis=0) - reach, station_W.max(axis=0) + reach
+    points = points[np.all((points >= lo) & (points <= hi), axis=1)]
+    dist, _ = cKDTree(station_W).query(points, k=1, distance_upper_bound=reach)
+    points = points[np.isfinite(dist)]
+    return voxel_downsample(points, config.tracking_voxel_size_m)
+
+
+def preprocess_depth(
+    depth: np.ndarray,
+    K: np.ndarray,
+    X_WO: np.ndarray,
+    config: PreprocessConfig | None = None,
+    timestamp_s: float = 0.0,
+    seed: int = 0,
+) -> StationCloud:
+    """The whole pipeline: depth image [m] + intrinsics K + camera pose X_WO (4x4 or
+    RigidTransform) -> :class:`StationCloud` in the map frame."""
+    config = config or PreprocessConfig()
+    X_WO = X_WO.GetAsMatrix4() if hasattr(X_WO, "GetAsMatrix4") else np.asarray(X_WO, float)
+    K = np.asarray(K, dtype=float)
+    try:
+        points_O = depth_to_points_O(
+            depth, K, config.pixel_stride, config.depth_min_m, config.depth_max_m
+        )
+    except (ValueError, IndexError, TypeError) as error:
+        return StationCloud(
+            timestamp_s=timestamp_s,
+            reason=f"bad depth image: {error}",
+            camera_position_W=X_WO[:3, 3].copy(),
+            X_WO=X_WO,
+        )
+    cloud = preprocess_points(
+        transform_points(X_WO, points_O), X_WO[:3, 3], config, timestamp_s, seed
+    )
+    cloud.X_WO = X_WO
+    if cloud.valid:
+        if config.tracking_voxel_size_m > 0:
+            cloud.tracking_points_W = tracking_cloud(depth, K, X_WO, cloud.points_W, config)
+        else:
+            cloud.tracking_points_W = cloud.points_W
+    return cloud

@@ -1,0 +1,136 @@
+"""GoIcpInitializer: global station-pose initialisation by GO-ICP with verification (5.2.1).
+
+How it cooperates with :class:`~drake_dock.systems.gicp_tracker.GicpTracker` (both read the
+preprocessor's ``station_cloud``):
+
+* The initializer's output ``initial_pose`` is a :class:`StationPoseEstimate` held in its state,
+  stamped with an ``initialization_id`` that grows with every new verified solution.
+* The tracker adopts an initial pose once (the first time it sees a new id), then refines its
+  own estimate with GICP at >= 10 Hz; its ``station_pose_estimate`` output carries
+  ``lost = True`` when tracking is lost.
+* The initializer reads that estimate back (input ``tracking_status``) and runs GO-ICP when no
+  valid pose exists yet, or when the tracker reports loss *of the latest initialisation* (so it
+  does not re-run while the tracker has not yet adopted its newest solution).
+
+Both outputs are state, so the loop has no direct feedthrough. GO-ICP is slow (~0.1-1 s of
+wall-clock), so it runs in a periodic unrestricted update event and only when needed; in
+simulated time it takes no time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from drake_dock.config.perception import PerceptionConfig
+from drake_dock.perception.distance_transform import cached_distance_transform
+from drake_dock.perception.gicp import GicpModel, alignment_quality
+from drake_dock.perception.pose_estimate import StationPoseEstimate
+from drake_dock.perception.pose_verification import estimate_initial_pose
+from drake_dock.perception.preprocess import StationCloud
+
+
+class GoIcpInitializer(LeafSystem):
+    """Runs GO-ICP + verification when no valid pose exists or tracking is lost.
+
+    .. pydrake_system::
+
+        name: GoIcpInitializer
+        input_ports:
+        - station_cloud (StationCloud)
+        - tracking_status (StationPoseEstimate from the tracker; optional)
+        output_ports:
+        - initial_pose (StationPoseEstimate, source "goicp")
+    """
+
+    def __init__(self, model_points_S: np.ndarray, config: PerceptionConfig | None = None):
+        super().__init__()
+        self._config = config or PerceptionConfig()
+        self._model = np.asarray(model_points_S, dtype=float).reshape(-1, 3)
+        self._quality_model = GicpModel(self._model)
+        g = self._config.goicp
+        # Built (or loaded from the disk cache) once, here, not in the first update.
+        self._dt = cached_distance_transform(self._model, g.dt_grid_size, g.dt_extent_factor)
+        self._cloud = self.DeclareAbstractInputPort(
+            "station_cloud", AbstractValue.Make(StationCloud())
+        )
+        self._status = self.DeclareAbstractInputPort(
+            "tracking_status", AbstractValue.Make(StationPoseEstimate())
+        )
+        self._state = self.DeclareAbstractState(AbstractValue.Make(StationPoseEstimate()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            self._config.initializer_period_s, 0.0, self._update
+        )
+        self.DeclareStateOutputPort("initial_pose", self._state)
+
+    def _needs_initialization(self, context, current: StationPoseEstimate) -> bool:
+        if current.initialization_id == 0 or not current.valid:
+            return True
+        if not self._status.HasValue(context):
+            return False
+        status = self._status.Eval(context)
+        return bool(status.lost) and status.initialization_id >= current.initialization_id
+
+    def _update(self, context, state):
+        current = context.get_abstract_state(self._state).get_value()
+        if not self._needs_initialization(context, current):
+            return
+        cloud = self._cloud.Eval(context)
+        attempts = current.goicp_attempts
+        flips = current.rejected_flips
+        if not cloud.valid:
+            estimate = dataclasses.replace(
+                current, valid=False, note=f"no station cloud: {cloud.reason}"
+            )
+            state.get_mutable_abstract_state(self._state).set_value(estimate)
+            return
+        result = estimate_initial_pose(
+            cloud.points_W,
+            cloud.X_WO,
+            self._model,
+            self._config.goicp,
+            self._config.verification,
+            distance_transform=self._dt,
+        )
+        attempts += result.attempts
+        flips += result.rejected_flips
+        if result.X_WS is None:
+            estimate = dataclasses.replace(
+                current,
+                valid=False,
+                goicp_attempts=attempts,
+                rejected_flips=flips,
+                goicp_runtime_s=result.runtime_s,
+                note=result.note,
+            )
+        else:
+            X_SW = np.linalg.inv(result.X_WS)
+            fitness, rmse = alignment_quality(
+                cloud.points_W, self._quality_model, X_SW, self._config.gicp.inlier_distance_m
+            )
+            estimate = StationPoseEstimate(
+                X_WS=RigidTransform(result.X_WS),
+                fitness=fitness,
+                inlier_rmse_m=rmse,
+                converged=bool(result.goicp.converged),
+                valid=True,
+                timestamp_s=cloud.timestamp_s,
+                source="goicp",
+                initialization_id=current.initialization_id + 1,
+                goicp_runtime_s=result.runtime_s,
+                goicp_attempts=attempts,
+                rejected_flips=flips,
+            )
+        state.get_mutable_abstract_state(self._state).set_value(estimate)
+
+    def goicp_runtime_s(self, root_context) -> float | None:
+        """GO-ICP wall-clock time of the latest initialisation [s] (None before any)."""
+        context = self.GetMyContextFromRoot(root_context)
+        estimate = context.get_abstract_state(self._state).get_value()
+        value = estimate.goicp_runtime_s
+        return None if value is None or math.isnan(value) else float(value)

@@ -1,0 +1,67 @@
+"""PointCloudPreprocessor: depth image + robot state -> station cloud in the map frame (5.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from drake_dock import geometry
+from drake_dock.config.perception import PreprocessConfig
+from drake_dock.perception.preprocess import StationCloud, preprocess_depth
+
+
+def X_WO_from_robot_state(x6: np.ndarray) -> np.ndarray:
+    """4x4 pose of the optical frame in the map from the planar state [x, y, yaw, ...]."""
+    X_WB = geometry.X_WB_from_planar(float(x6[0]), float(x6[1]), float(x6[2]))
+    return (X_WB @ geometry.X_BO()).GetAsMatrix4()
+
+
+class PointCloudPreprocessor(LeafSystem):
+    """Back-projection, ROI crop, voxel grid, oriented RANSAC plane removal and outlier removal
+    of :mod:`drake_dock.perception.preprocess`, as a system.
+
+    The output is computed on demand and cached by Drake (it depends on both inputs), so the
+    initializer and the tracker that read it at the same tick share one computation. Degenerate
+    images give an invalid, empty cloud, never an exception.
+
+    .. pydrake_system::
+
+        name: PointCloudPreprocessor
+        input_ports:
+        - depth_image (ImageDepth32F, metres)
+        - robot_state (6: x, y, yaw, vx, vy, omega)
+        output_ports:
+        - station_cloud (StationCloud: points_W (N, 3), valid, timestamp_s, ...)
+    """
+
+    def __init__(self, K: np.ndarray, config: PreprocessConfig | None = None, seed: int = 0):
+        super().__init__()
+        self._K = np.asarray(K, dtype=float).copy()
+        self._config = config or PreprocessConfig()
+        self._seed = int(seed)
+        self._depth = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F())
+        )
+        self._state = self.DeclareVectorInputPort("robot_state", 6)
+        self.DeclareAbstractOutputPort(
+            "station_cloud", lambda: AbstractValue.Make(StationCloud()), self._calc
+        )
+
+    def _calc(self, context, output):
+        t = context.get_time()
+        x6 = self._state.Eval(context)
+        X_WO = X_WO_from_robot_state(x6)
+        try:
+            image = self._depth.Eval(context)
+            depth = np.asarray(image.data)
+            cloud = preprocess_depth(depth, self._K, X_WO, self._config, t, self._seed)
+        except Exception as error:  # never stop the simulator on a bad frame
+            cloud = StationCloud(
+                timestamp_s=t,
+                reason=f"preprocessing failed: {error}",
+                X_WO=X_WO,
+                camera_position_W=X_WO[:3, 3].copy(),
+            )
+        output.set_value(cloud)
