@@ -4,7 +4,9 @@
 # Loopback test against the emulator: drake-dock emulate --protocol lcm (second terminal).
 io: lcm
 lcm:
-  url: "udpm://239.255.76.67:7667?ttl=0"
+  # recv_buf_size: a 640x480 RGB-D frame is 2.2 MB; the default 208 kB socket buffer drops
+  # frames (measured 26 of 30 Hz; 29 of 30 Hz with 4 MB = this machine's rmem_max).
+  url: "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4194304"
   odometry_channel: DOCK_ODOMETRY
   rgbd_channel: DOCK_RGBD
   thrust_channel: DOCK_THRUST
