@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         report = emulator.run(args.duration, stop_event=stop)
     except KeyboardInterrupt:
         report = emulator.report
+    except (OSError, ValueError) as error:  # bad URL, socket in use
+        raise UserError(f"emulator link: {error}") from None
     text = report.to_json()
     if args.report:
         with open(args.report, "w") as f:

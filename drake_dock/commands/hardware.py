@@ -48,11 +48,21 @@ def run(args: argparse.Namespace) -> int:
     if scenario.io not in ("lcm", "mavlink"):
         raise UserError(f"scenario io is {scenario.io!r}; hardware needs lcm or mavlink")
     scenario.hardware.log_path = args.log or scenario.hardware.log_path or "hardware_logs/"
-    summary = run_hardware(
-        scenario,
-        duration_s=args.duration,
-        controller=args.controller,
-        preflight_timeout_s=args.preflight_timeout,
-    )
+    if scenario.io == "mavlink":
+        from drake_dock.hardware.mavlink_bridge import parse_udp_url
+
+        try:
+            parse_udp_url(scenario.hardware.mavlink.url)
+        except ValueError as error:
+            raise UserError(str(error)) from None
+    try:
+        summary = run_hardware(
+            scenario,
+            duration_s=args.duration,
+            controller=args.controller,
+            preflight_timeout_s=args.preflight_timeout,
+        )
+    except OSError as error:  # socket in use, log not writable, no multicast route
+        raise UserError(f"cannot open the hardware link or log: {error}") from None
     print(json.dumps(summary, default=str))
     return 0 if summary["stopped_by"] in ("duration", "ctrl_c") else 1

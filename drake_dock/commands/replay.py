@@ -39,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
         report = analyze_log(args.log)
     except (OSError, ValueError) as error:
         raise UserError(f"{args.log}: not a readable LCM log ({error})") from None
+    if not report["channels"]:
+        raise UserError(f"{args.log}: no LCM events (not an lcm-logger log, or empty)")
     print(format_report(report))
     if args.rerun:
         from drake_dock.hardware.replay import rerun_log
