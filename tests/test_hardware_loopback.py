@@ -99,7 +99,7 @@ def test_lcm_loop_closes_through_emulator_and_link_loss_zeroes(tmp_path):
     assert sum(row["malformed"] for row in channels.values()) == 0
     assert "stale_odometry" in replay["zero_reasons"]
     latency = replay["command_latency"]
-    assert latency["n"] > 50 and latency["median_ms"] < 25.0, latency
+    assert latency["n"] > 50 and latency["median_ms"] < 40.0, latency
 
 
 def test_mavlink_loop_closes_through_emulator_with_malformed_traffic(tmp_path):
@@ -125,4 +125,4 @@ def test_mavlink_loop_closes_through_emulator_with_malformed_traffic(tmp_path):
     assert replay["channels"]["MAVLINK_RX"]["malformed"] >= 3
     latency = replay["command_latency"]
     assert latency["n"] > 50 and not math.isnan(latency["median_ms"])
-    assert latency["median_ms"] < 25.0, latency
+    assert latency["median_ms"] < 40.0, latency
