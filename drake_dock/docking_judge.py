@@ -11,6 +11,9 @@ LATERAL_TOLERANCE_M = 0.01
 YAW_TOLERANCE_DEG = 2.0
 GAP_TOLERANCE_M = 0.005
 CLOSING_SPEED_TOLERANCE_M_S = 0.05
+# Docking is declared once the cones have stayed mated this long [s] (a dock that bounces off
+# is not a dock); the steady-state window of the metrics is the 2 s before that moment.
+DOCKED_DWELL_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -70,3 +73,54 @@ def docking_errors(robot_x6, station_xy_yaw) -> DockingErrors:
         gap_m=float(x_S - DOCKED_OFFSET_M),
         closing_speed_m_s=float(-vx_S),
     )
+
+
+class DockingJudge:
+    """Follows the ground truth over an episode: contact, mated dwell, or a failed contact.
+
+    Feed :meth:`update` with (time, x6) at every step; ``docked_time_s`` is set once the cones have
+    been mated for :data:`DOCKED_DWELL_S`; ``failure`` is set on a first contact that is too fast or
+    misaligned (the probe would hit the funnel wall or bounce).
+    """
+
+    def __init__(self, station_xy_yaw, dwell_s: float = DOCKED_DWELL_S):
+        self._station = station_xy_yaw
+        self._dwell_s = dwell_s
+        self.first_contact: DockingErrors | None = None
+        self.first_contact_time_s: float | None = None
+        self.mated_since_s: float | None = None
+        self.docked_time_s: float | None = None
+        self.failure: str | None = None
+
+    @property
+    def finished(self) -> bool:
+        return self.docked_time_s is not None or self.failure is not None
+
+    def update(self, t: float, x6) -> DockingErrors:
+        errors = docking_errors(x6, self._station)
+        if self.finished:
+            return errors
+        if errors.in_contact and self.first_contact is None:
+            self.first_contact, self.first_contact_time_s = errors, t
+            if not errors.mated:
+                kind = (
+                    "hard_contact"
+                    if errors.closing_speed_m_s > CLOSING_SPEED_TOLERANCE_M_S
+                    else "contact_misaligned"
+                )
+                self.failure = f"{kind}: " + ", ".join(errors.failed_criteria())
+                return errors
+        # Speed is judged at contact; while seated only the pose tolerances must keep holding.
+        seated = (
+            errors.in_contact
+            and abs(errors.lateral_m) <= LATERAL_TOLERANCE_M
+            and abs(errors.yaw_deg) <= YAW_TOLERANCE_DEG
+        )
+        if seated and self.first_contact is not None:
+            if self.mated_since_s is None:
+                self.mated_since_s = t
+            if t - self.mated_since_s >= self._dwell_s:
+                self.docked_time_s = t
+        else:
+            self.mated_since_s = None
+        return errors

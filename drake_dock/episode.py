@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_dock.docking_judge import docking_errors
+from drake_dock.docking_judge import DockingJudge
 from drake_dock.metrics import EpisodeLog, compute_metrics
 from drake_dock.scenario import PlanarPose, Scenario, draw_initial_pose
 
@@ -105,24 +105,16 @@ def run_episode(
     phase_port = supervisor.GetOutputPort("phase")
     s = scenario.station_pose
     station = (s.x, s.y, s.yaw_rad)
-    outcome = {"docked_time": None, "contact_failure": None, "abort": None}
+    judge = DockingJudge(station)
+    outcome = {"abort": None}
 
     def monitor(root_context):
-        x6 = state_port.Eval(plant_context)
-        errors = docking_errors(x6, station)
-        if errors.in_contact:
-            if errors.mated:
-                outcome["docked_time"] = root_context.get_time()
-            else:
-                outcome["contact_failure"] = "contact_misaligned: " + ", ".join(
-                    errors.failed_criteria()
-                )
-            return EventStatus.ReachedTermination(built.diagram, "contact")
-        phase = int(phase_port.Eval(supervisor.GetMyContextFromRoot(root_context))[0])
-        if phase == Phase.ABORT:
-            outcome["abort"] = supervisor.abort_reason_text(
-                supervisor.GetMyContextFromRoot(root_context)
-            )
+        judge.update(root_context.get_time(), state_port.Eval(plant_context))
+        if judge.finished:
+            return EventStatus.ReachedTermination(built.diagram, "docking judged")
+        supervisor_context = supervisor.GetMyContextFromRoot(root_context)
+        if int(phase_port.Eval(supervisor_context)[0]) == Phase.ABORT:
+            outcome["abort"] = supervisor.abort_reason_text(supervisor_context) or "abort"
             return EventStatus.ReachedTermination(built.diagram, "abort")
         return EventStatus.Succeeded()
 
@@ -138,17 +130,20 @@ def run_episode(
         meshcat.PublishRecording()
 
     log = collect_log(built, context)
-    abort_reason = outcome["contact_failure"] or outcome["abort"]
+    abort_reason = judge.failure or outcome["abort"]
     metrics = compute_metrics(
         log,
         station_xy_yaw=station,
         K=scenario.camera.intrinsics(),
-        docked_time_s=outcome["docked_time"],
+        docked_time_s=judge.docked_time_s,
         abort_reason=abort_reason,
         goicp_runtime_s=built.systems["pose_estimator"].goicp_runtime_s(context),
         real_time_factor=context.get_time() / wall if wall > 0 else None,
         phase_codes={p.name: int(p) for p in Phase},
     )
+    metrics["first_contact_s"] = judge.first_contact_time_s
+    if judge.first_contact is not None:
+        metrics["contact_closing_speed_m_s"] = judge.first_contact.closing_speed_m_s
     metrics["mode"] = scenario.weighting.mode
     metrics["seed"] = scenario.seed
     metrics["initial_pose"] = {

@@ -13,15 +13,22 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    ExternallyAppliedSpatialForceMultiplexer,
+    MultibodyPlant,
+    MultibodyPlantConfig,
+)
 from pydrake.multibody.tree import PlanarJoint
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
+from drake_dock.docking_contact import ContactParams
 from drake_dock.geometry import X_BO, X_WS_from_planar
 from drake_dock.io_ports import RobotIoPorts
 from drake_dock.paths import MODELS_DIR
 from drake_dock.scenario import CameraParams, Scenario
+from drake_dock.systems.docking_contact import DockingContact
 from drake_dock.systems.sensor_noise import SensorNoise
 from drake_dock.systems.thruster_allocation import ThrusterAllocation
 
@@ -139,10 +146,23 @@ def add_simulated_robot(
 
     allocation = builder.AddSystem(ThrusterAllocation(base.index(), scenario.vehicle))
     allocation.set_name("thruster_allocation")
-    builder.Connect(
-        allocation.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
-    )
     builder.Connect(plant.get_state_output_port(robot), allocation.GetInputPort("robot_state"))
+    station = scenario.station_pose
+    contact = builder.AddSystem(
+        DockingContact(
+            base.index(),
+            (station.x, station.y, station.yaw_rad),
+            scenario.vehicle,
+            ContactParams(magnet=scenario.simulation.magnet_capture),
+        )
+    )
+    contact.set_name("docking_contact")
+    builder.Connect(plant.get_state_output_port(robot), contact.GetInputPort("robot_state"))
+    forces = builder.AddSystem(ExternallyAppliedSpatialForceMultiplexer(2))
+    forces.set_name("applied_forces")
+    builder.Connect(allocation.GetOutputPort("spatial_forces"), forces.get_input_port(0))
+    builder.Connect(contact.GetOutputPort("spatial_forces"), forces.get_input_port(1))
+    builder.Connect(forces.get_output_port(), plant.get_applied_spatial_force_input_port())
 
     if not with_camera:
         ports = RobotIoPorts(

@@ -74,9 +74,11 @@ def _frame_boxes() -> list[Box]:
     return boxes
 
 
-# Fiducial panel on the docking face, carrying the four blobs.
+# Fiducial panel on the docking face, carrying the four blobs: a face plate 20 mm wider than the
+# frame on each side, so the outer fiducials have light panel all around them.
+PANEL_WIDTH_M = 0.32
 PANEL = Box(
-    "fiducial_panel", (FACE_X_M + 0.003, 0.0, 0.51), (0.006, FRAME_WIDTH_M, 0.22), PANEL_RGBA
+    "fiducial_panel", (FACE_X_M + 0.003, 0.0, 0.51), (0.006, PANEL_WIDTH_M, 0.22), PANEL_RGBA
 )
 PANEL_FRONT_X_M = FACE_X_M + 0.006
 

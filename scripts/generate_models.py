@@ -106,7 +106,7 @@ def station_sdf() -> str:
     for i, (y, z) in enumerate(sg.FIDUCIAL_CENTRES_YZ_M):
         for tag, radius, dx, colour in (
             ("disk", sg.FIDUCIAL_RADIUS_M, 0.0, sg.FIDUCIAL_RGBA),
-            ("centre", sg.FIDUCIAL_CENTRE_RADIUS_M, 0.0006, sg.FIDUCIAL_CENTRE_RGBA),
+            ("centre", sg.FIDUCIAL_CENTRE_RADIUS_M, 0.0001, sg.FIDUCIAL_CENTRE_RGBA),
         ):
             parts.append(f"""      <visual name="fiducial_{i}_{tag}">
         <pose>{x + dx:.4f} {y:.4f} {z:.4f} 0 1.5707963 0</pose>

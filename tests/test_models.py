@@ -63,8 +63,9 @@ def test_station_frame_is_not_symmetric_under_a_half_turn():
 def test_model_cloud_spacing_and_extent():
     cloud = station_model_cloud(0.01)
     assert cloud.shape[1] == 3 and len(cloud) > 2000
-    np.testing.assert_allclose(cloud.min(axis=0), [-0.07, -0.14, 0.0], atol=1e-9)
-    np.testing.assert_allclose(cloud.max(axis=0)[[1, 2]], [0.14, 0.65], atol=1e-9)
+    half_width = sg.PANEL_WIDTH_M / 2
+    np.testing.assert_allclose(cloud.min(axis=0), [-0.07, -half_width, 0.0], atol=1e-9)
+    np.testing.assert_allclose(cloud.max(axis=0)[[1, 2]], [half_width, 0.65], atol=1e-9)
     assert abs(cloud.max(axis=0)[0] - sg.GUIDE_MOUTH_X_M) < 1e-9
 
 

@@ -1,0 +1,50 @@
+"""DockingContact: the funnel/probe contact forces of :mod:`drake_dock.docking_contact`."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+from pydrake.systems.framework import LeafSystem
+
+from drake_dock.docking_contact import ContactParams, contact_force_W
+from drake_dock.free_flyer import VehicleParams
+
+
+class DockingContact(LeafSystem):
+    """Contact of the robot's probe with the station's conical guide, as a spatial force.
+
+    .. pydrake_system::
+
+        name: DockingContact
+        input_ports:
+        - robot_state (6)
+        output_ports:
+        - spatial_forces (list of ExternallyAppliedSpatialForce)
+    """
+
+    def __init__(
+        self,
+        body_index,
+        station_xy_yaw,
+        vehicle: VehicleParams,
+        params: ContactParams | None = None,
+    ):
+        super().__init__()
+        self._body_index = body_index
+        self._station = tuple(float(v) for v in station_xy_yaw)
+        self._vehicle = vehicle
+        self._params = params or ContactParams()
+        self._state = self.DeclareVectorInputPort("robot_state", 6)
+        self.DeclareAbstractOutputPort(
+            "spatial_forces",
+            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._calc,
+        )
+
+    def _calc(self, context, output):
+        f = contact_force_W(self._state.Eval(context), self._station, self._vehicle, self._params)
+        applied = ExternallyAppliedSpatialForce()
+        applied.body_index = self._body_index
+        applied.p_BoBq_B = np.zeros(3)
+        applied.F_Bq_W = SpatialForce(tau=np.zeros(3), f=np.array([f[0], f[1], 0.0]))
+        output.set_value([applied])
