@@ -465,3 +465,26 @@ def test_stale_camera_alone_zeroes_the_command():
     limit = scenario.hardware.safety.max_camera_age_s
     late = [m for t, m in sent if t > t_camera_stop + limit + 0.05]
     assert late and all(m.zeroed and m.reason == "stale_camera" for m in late)
+
+
+def test_generated_lcm_types_match_their_lcm_files(tmp_path):
+    """drake_dock_lcm is what lcm-gen makes of lcmtypes/*.lcm (nobody edited it by hand)."""
+    import filecmp
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import drake_dock.hardware.lcmtypes.drake_dock_lcm as generated
+
+    lcm_gen = shutil.which("lcm-gen") or str(Path(sys.executable).parent / "lcm-gen")
+    if not Path(lcm_gen).exists():
+        pytest.skip("lcm-gen not installed")
+    package = Path(generated.__file__).parent
+    sources = sorted(str(p) for p in package.parent.glob("*.lcm"))
+    subprocess.run([lcm_gen, "-p", "--ppath", str(tmp_path), *sources], check=True, timeout=30)
+    fresh = tmp_path / "drake_dock_lcm"
+    names = sorted(p.name for p in fresh.glob("*.py"))
+    assert names == sorted(p.name for p in package.glob("*.py"))
+    match, mismatch, errors = filecmp.cmpfiles(fresh, package, names, shallow=False)
+    assert not mismatch and not errors
