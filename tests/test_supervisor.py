@@ -96,6 +96,17 @@ def test_dock_intermediate_then_docked_reference_then_docked():
     assert logic.step(t1 + (n + 1) * DT, _inputs(_pose6(aligned), station=None)) == Phase.DOCKED
 
 
+def test_passing_the_intermediate_along_the_axis_switches_to_the_docked_reference():
+    logic = _in_dock()
+    docked = docked_robot_pose_W(STATION)
+    c, s = np.cos(STATION[2]), np.sin(STATION[2])
+    # 0.15 m from the docked pose along the axis and 0.12 m to the side: far from the intermediate
+    # point, but past it along the docking axis (IBVS may fly past it).
+    past = docked + np.array([0.15 * c - 0.12 * s, 0.15 * s + 0.12 * c, 0.0])
+    logic.step(2 * DT, _inputs(_pose6(past)))
+    np.testing.assert_allclose(logic.reference[:3], docked)
+
+
 def test_docked_needs_each_cone_criterion():
     docked = docked_robot_pose_W(STATION)
     c, s = np.cos(STATION[2]), np.sin(STATION[2])

@@ -4,7 +4,8 @@
 * ALIGN (PBVS): reference = the aligned pose, ``align_standoff_m`` in front of the docked pose along
   the station's +x, from the pose estimate.
 * DOCK (hybrid): reference = the intermediate pose between the aligned and the docked pose (6.1.2),
-  then the docked pose once the robot is within ``intermediate_tolerance_m`` of it.
+  then the docked pose once the robot is within ``intermediate_tolerance_m`` of it or has passed it
+  along the docking axis.
 * DOCKED: from the estimate, cones mated (lateral, yaw, gap, speed within SupervisorConfig) for
   ``docked_dwell_s``. Latched.
 * ABORT (latched; zero thrust): features lost too long (DOCK), pose lost too long (ALIGN/DOCK),
@@ -225,9 +226,11 @@ class SupervisorLogic:
             f = cfg.intermediate_fraction
             inter = aligned + f * (docked - aligned)
             inter[2] = docked[2]
-            if self.use_intermediate and np.hypot(*(x6[:2] - inter[:2])) <= (
-                cfg.intermediate_tolerance_m
-            ):
+            # Reached, or already passed along the docking axis (IBVS may fly past it).
+            inter_S = pose_in_station(np.concatenate([inter, np.zeros(3)]), st)
+            passed = pose_in_station(x6, st)[0] <= inter_S[0] + cfg.intermediate_tolerance_m
+            near = np.hypot(*(x6[:2] - inter[:2])) <= cfg.intermediate_tolerance_m
+            if self.use_intermediate and (near or passed):
                 self.use_intermediate = False
             target = inter if self.use_intermediate else docked
             self.reference = np.concatenate([target, np.zeros(3)])
