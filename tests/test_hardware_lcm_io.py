@@ -488,3 +488,30 @@ def test_generated_lcm_types_match_their_lcm_files(tmp_path):
     assert names == sorted(p.name for p in package.glob("*.py"))
     match, mismatch, errors = filecmp.cmpfiles(fresh, package, names, shallow=False)
     assert not mismatch and not errors
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_decodes_what_drakes_image_to_lcm_image_array_publishes(compress):
+    """Frames from Drake's own ImageToLcmImageArrayT (raw and zlib) decode exactly. (Drake
+    1.51.1's LcmImageArrayToImages gets the raw float depth wrong: why lcm_io decodes itself.)"""
+    from pydrake.systems.lcm import _Serializer_
+    from pydrake.systems.sensors import ImageToLcmImageArrayT, PixelType
+
+    from drake_dock.hardware.lcm_io import decode_exact, decode_image_array
+
+    encoder = ImageToLcmImageArrayT(do_compress=compress)
+    color_port = encoder.DeclareImageInputPort[PixelType.kRgba8U]("color")
+    depth_port = encoder.DeclareImageInputPort[PixelType.kDepth32F]("depth")
+    context = encoder.CreateDefaultContext()
+    color = ImageRgba8U(16, 12)
+    color.mutable_data[:] = RNG.integers(0, 256, (12, 16, 4), dtype=np.uint8)
+    depth = ImageDepth32F(16, 12)
+    depth.mutable_data[..., 0] = RNG.uniform(0.3, 5.0, (12, 16)).astype(np.float32)
+    color_port.FixValue(context, color)
+    depth_port.FixValue(context, depth)
+    data = _Serializer_[lcmt_image_array]().Serialize(
+        encoder.get_output_port().EvalAbstract(context)
+    )
+    frame = decode_image_array(decode_exact(lcmt_image_array, data))
+    np.testing.assert_array_equal(frame.color_rgba, color.data)
+    np.testing.assert_array_equal(frame.depth_m, depth.data[..., 0])
