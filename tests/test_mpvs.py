@@ -272,3 +272,29 @@ def test_mpvs_controller_system_ports():
     system.GetInputPort("phase").FixValue(context, [float(Phase.ABORT)])
     Simulator(system, context).AdvanceTo(0.2)
     np.testing.assert_array_equal(system.GetOutputPort("thrust_command").Eval(context), 0.0)
+
+
+def test_dock_speed_limit_shrinks_near_the_docked_pose():
+    cfg = _short_cfg()
+    policy = MpvsPolicy(cfg, PARAMS, K)
+    x6 = np.array([0.458 + 0.12, 0.02, 0.0, 0.0, 0.0, 0.0])
+    s, Z = project_points_px(fiducials_W(STATION), x6, K)
+    U = None
+    for i in range(6):
+        out = policy.step(
+            i * cfg.period_s,
+            x6,
+            STATION,
+            s.reshape(-1),
+            Z,
+            np.ones(4, bool),
+            [0.5, 0.5],
+            np.array([0.458, 0, 0, 0, 0, 0]),
+            Phase.DOCK,
+        )
+        U = out.U_plan
+    limit = cfg.approach_speed_gain_per_s * np.hypot(0.12, 0.02)
+    speeds = np.abs(out.Z_pred[1:, 3:5])
+    assert speeds.max() <= limit + 2e-3
+    assert speeds.max() > 0.5 * limit  # it does move, at the limit
+    assert U is not None

@@ -118,6 +118,10 @@ class ControlConfig:
     # Velocity limits of the prediction: linear [m/s], yaw rate [rad/s].
     max_speed_m_s: float = 0.15
     max_yaw_rate_rad_s: float = 0.3
+    # In DOCK the linear speed limit shrinks near the docked pose: |v| <= gain * distance [1/s],
+    # never below approach_min_speed_m_s [m/s] (keeps the closing speed at contact low). 0 = off.
+    approach_speed_gain_per_s: float = 0.25
+    approach_min_speed_m_s: float = 0.015
     # FOV cone (5.5): half-angle theta_max [deg] about the camera axis, aimed at the station's
     # fiducial centroid; slack cost sigma = 0.5 Z zeta^2 + z zeta (2.65), Z and z per step.
     fov_half_angle_deg: float = 25.0

@@ -165,7 +165,7 @@ class MpvsNlp:
         times = np.arange(1, N + 1) * self.dt
         from drake_dock.control.ocp import velocity_limits
 
-        vlim = velocity_limits(cfg, data.z0[3:6], times, self.max_accel)
+        vlim = velocity_limits(cfg, data.z0[3:6], times, self.max_accel, data.max_speed)
         for k, bb in enumerate(self.vel_bounds):
             bb.set_bounds(-vlim[k], vlim[k])
         self.fov_on = data.fov_target_xy is not None

@@ -27,6 +27,7 @@ from drake_dock.control.mpvs_rti import MpvsRti, shift_plan
 from drake_dock.control.ocp import OcpData, fov_cone
 from drake_dock.control.supervisor_logic import Phase
 from drake_dock.free_flyer import VehicleParams
+from drake_dock.station_geometry import docked_robot_pose_W
 
 STATUS_OK = 0
 STATUS_SOLVER_FAILED = 1
@@ -121,7 +122,19 @@ class MpvsPolicy:
         if int(phase) == Phase.ALIGN:
             w_p, w_s = 1.0, 0.0
         target = fiducials_W(station_xy_yaw)[:, :2].mean(axis=0)
+        max_speed = None
+        if int(phase) == Phase.DOCK and cfg.approach_speed_gain_per_s > 0:
+            # Slow down near the station: |v| <= gain * distance to the docked pose (>= a floor).
+            dist = float(np.hypot(*(x6[:2] - docked_robot_pose_W(station_xy_yaw)[:2])))
+            max_speed = float(
+                np.clip(
+                    cfg.approach_speed_gain_per_s * dist,
+                    cfg.approach_min_speed_m_s,
+                    cfg.max_speed_m_s,
+                )
+            )
         data = OcpData(
+            max_speed=max_speed,
             z0=z0,
             reference=np.asarray(reference, dtype=float),
             s_star=self.s_star,

@@ -190,7 +190,7 @@ class MpvsRti:
         lb = np.full(self.n_rows, -np.inf)
         ub = np.full(self.n_rows, np.inf)
         times = np.arange(1, N + 1) * self.dt
-        vlim = velocity_limits(cfg, data.z0[3:6], times, self.max_accel)
+        vlim = velocity_limits(cfg, data.z0[3:6], times, self.max_accel, data.max_speed)
         A[: 3 * N, : self.nu] = G[1:, 3:6, :].reshape(3 * N, self.nu)
         vb = Zb[1:, 3:6].reshape(-1)
         lb[: 3 * N] = -vlim.reshape(-1) - vb

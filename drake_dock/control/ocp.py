@@ -96,6 +96,8 @@ class OcpData:
     w_s: float = 0.0
     # Target of the FOV cone (5.3), map frame xy [m].
     fov_target_xy: np.ndarray | None = None
+    # Linear speed limit of this tick [m/s] (None: ControlConfig.max_speed_m_s).
+    max_speed: float | None = None
 
     def reference_z(self) -> np.ndarray:
         """r as a z18 with the yaw unwrapped next to the current yaw, s_d in the feature slots."""
@@ -127,10 +129,17 @@ def ocp_cost(
     return J
 
 
-def velocity_limits(cfg: ControlConfig, v0: np.ndarray, times: np.ndarray, max_accel: np.ndarray):
+def velocity_limits(
+    cfg: ControlConfig,
+    v0: np.ndarray,
+    times: np.ndarray,
+    max_accel: np.ndarray,
+    max_speed: float | None = None,
+):
     """Per-step |v| limits (len(times), 3): the configured limits, relaxed where the current
     velocity exceeds them by what half the available deceleration can remove by then (keeps the
     QP feasible)."""
-    vmax = np.array([cfg.max_speed_m_s, cfg.max_speed_m_s, cfg.max_yaw_rate_rad_s])
+    speed = cfg.max_speed_m_s if max_speed is None else max_speed
+    vmax = np.array([speed, speed, cfg.max_yaw_rate_rad_s])
     reach = np.abs(v0)[None, :] - 0.5 * max_accel[None, :] * times[:, None]
     return np.maximum(vmax[None, :], reach + 1e-3)
