@@ -4,7 +4,7 @@ Table 5.1 gives 10-entry diagonals for the thesis's 3-D state ordered p(3), v(3)
 omega(3). The planar controller keeps the entries that act on its state
 x6 = [x, y, yaw, vx, vy, omega]: diag(Q)[0, 1] (p_x, p_y), [6] (attitude, applied to the yaw
 error in rad), [3, 4] (v_x, v_y) and [9] (omega_z); see
-:func:`drake_dock.control.ocp_weights.planar_diagonal`.
+:func:`drake_dock.control.ocp.planar_diagonal`.
 """
 
 from dataclasses import dataclass, field
@@ -25,7 +25,8 @@ class WeightingConfig:
     position_scale_per_m2: float = 1.0
     # P on the yaw error (same V_p) [1/rad^2].
     yaw_scale_per_rad2: float = 0.1
-    # S of (5.14): V_s = 0.5 * scale * |e_s|^2 [1/px^2]; 1/(4 fx^2)-ish makes 1 m ~ 2 fx px.
+    # S of (5.14): V_s = 0.5 * scale * |e_s|^2 [1/px^2]; with position_scale 1 /m^2, 1 m of
+    # position error weighs like ~316 px of stacked feature error.
     feature_scale_per_px2: float = 1e-5
     # Discrete mode thresholds (2.1.3.1, Gans & Hutchinson): from PBVS switch to IBVS when
     # V_s > gamma_I; from IBVS switch back to PBVS when V_p > gamma_P [unit of V].
