@@ -80,6 +80,10 @@ class GoIcpConfig:
     # splits below the root (3: 22.5 deg boxes), at most seed_icp_runs of them; 0 disables.
     seed_depth: int = 3
     seed_icp_runs: int = 8
+    # Which open rotation box to split next: "centre_error" (least error at the box centre: dives
+    # to a good upper bound early) or "lower_bound" (the original's best-first; ties by centre
+    # error). Termination rests on the lower bounds either way.
+    explore_order: str = "lower_bound"
     # Local ICP run whenever a better upper bound appears: iterations and convergence tolerance.
     icp_iterations: int = 30
     icp_tolerance: float = 1e-6

@@ -1,1 +1,1 @@
-"""Perception: point-cloud preprocessing, GO-ICP global registration, GICP tracking, blob features."""
+"""Perception: point-cloud preprocessing, GO-ICP registration, GICP tracking, blob features."""

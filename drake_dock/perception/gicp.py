@@ -75,7 +75,7 @@ class GicpModel:
         X_WO: np.ndarray,
         K: np.ndarray,
         block_px: int = 2,
-        depth_tolerance_m: float = 0.008,
+        depth_tolerance_m: float = 0.004,
     ) -> np.ndarray:
         """Boolean mask of model points visible from camera X_WO if the station is at X_WS:
         front-facing (normal towards the camera) and within ``depth_tolerance_m`` of the nearest
@@ -137,17 +137,23 @@ def box_surface_normals(points_S: np.ndarray, boxes) -> np.ndarray:
     return normals, np.abs(level[rows, box] - 1.0)
 
 
-def station_gicp_model(spacing_m: float = 0.004, covariance_neighbours: int = 10) -> GicpModel:
-    """The station's CAD cloud with outward normals (boxes; the funnel's inner surface)."""
+def station_registration_cloud(spacing_m: float = 0.004) -> tuple[np.ndarray, np.ndarray]:
+    """(points, outward normals) of the station in S, as the camera sees it.
+
+    ``station_model_cloud`` plus the cap of the docking guide: the guide is rendered as a closed
+    frustum (``models/meshes/station_guide.obj``, mouth at x = GUIDE_MOUTH_X_M), whose mouth disk
+    the CAD cloud lacks; without it 3 % of the station's points from the front would have no
+    model surface to match.
+    """
     from drake_dock import station_geometry as sg
     from drake_dock.station_model import station_model_cloud
 
     points = np.array(station_model_cloud(spacing_m), dtype=float)
     normals, off_box = box_surface_normals(points, sg.STATION_BOXES)
-    funnel = off_box > 0.05
-    if funnel.any():
-        # Funnel surface: the inner side faces the axis and the opening (+x).
-        p = points[funnel]
+    cone = off_box > 0.05
+    if cone.any():
+        # Outside of the frustum: radially outward, tilted towards -x as it widens towards +x.
+        p = points[cone]
         radial = p - np.column_stack(
             [p[:, 0], np.zeros(len(p)), np.full(len(p), sg.GUIDE_HEIGHT_M)]
         )
@@ -155,8 +161,22 @@ def station_gicp_model(spacing_m: float = 0.004, covariance_neighbours: int = 10
         slope = (sg.GUIDE_MOUTH_RADIUS_M - sg.GUIDE_THROAT_RADIUS_M) / (
             sg.GUIDE_MOUTH_X_M - sg.GUIDE_BASE_X_M
         )
-        n = -radial + np.array([slope, 0.0, 0.0])
-        normals[funnel] = n / np.linalg.norm(n, axis=1, keepdims=True)
+        n = radial + np.array([-slope, 0.0, 0.0])
+        normals[cone] = n / np.linalg.norm(n, axis=1, keepdims=True)
+    # The mouth's cap, a disk facing +x.
+    r = np.arange(0.0, sg.GUIDE_MOUTH_RADIUS_M, spacing_m)
+    y, z = np.meshgrid(np.r_[-r[:0:-1], r], np.r_[-r[:0:-1], r])
+    inside = y**2 + z**2 <= sg.GUIDE_MOUTH_RADIUS_M**2
+    cap = np.column_stack(
+        [np.full(inside.sum(), sg.GUIDE_MOUTH_X_M), y[inside], z[inside] + sg.GUIDE_HEIGHT_M]
+    )
+    cap_normals = np.tile([1.0, 0.0, 0.0], (len(cap), 1))
+    return np.vstack([points, cap]), np.vstack([normals, cap_normals])
+
+
+def station_gicp_model(spacing_m: float = 0.004, covariance_neighbours: int = 10) -> GicpModel:
+    """The station's registration cloud with outward normals, for :func:`refine`."""
+    points, normals = station_registration_cloud(spacing_m)
     return GicpModel(points, covariance_neighbours, normals)
 
 

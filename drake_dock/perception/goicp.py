@@ -331,12 +331,13 @@ def register(
             if best < sse_threshold:
                 break
 
-    # Exploration order: the box whose centre rotation has the least error first (a best-first
-    # dive that finds a good upper bound early, so the MSE-threshold stop comes soon). Termination
-    # still rests on the lower bounds: a second heap (lazily cleaned) holds the open boxes' lower
+    # Exploration order (``explore_order``): best-first on the lower bound as the original, ties
+    # broken by the error at the box centre; or the least centre error first. Termination rests
+    # on the lower bounds either way: a second heap (lazily cleaned) holds the open boxes' lower
     # bounds, and the search stops when best - min lower bound < threshold (or nothing is open).
     open_boxes = {0: (r_centre, r_half, 0.0)}
-    by_error = [(0.0, 0)]
+    by_centre_error = params.explore_order == "centre_error"
+    by_error = [(0.0, 0.0, 0)]
     by_bound = [(0.0, 0)]
     counter = 1
     rotation_nodes = 0
@@ -353,7 +354,7 @@ def register(
         if time.perf_counter() > deadline:
             timed_out = True
             break
-        _, box = heapq.heappop(by_error)
+        _, _, box = heapq.heappop(by_error)
         centre, half, lb = open_boxes.pop(box)
         if lb >= best:
             continue  # pruned by a better solution found since it was queued
@@ -391,7 +392,8 @@ def register(
         for c in np.flatnonzero(valid):
             if lbs[c] < best:
                 open_boxes[counter] = (centres[c], halves[c], float(lbs[c]))
-                heapq.heappush(by_error, (float(ubs[c]), counter))
+                key = float(ubs[c]) if by_centre_error else float(lbs[c])
+                heapq.heappush(by_error, (key, float(ubs[c]), counter))
                 heapq.heappush(by_bound, (float(lbs[c]), counter))
                 counter += 1
     if not open_boxes and not timed_out:

@@ -182,8 +182,7 @@ def add_station_pose_estimator(
     ``point_cloud_preprocessor``, ``goicp_initializer`` and ``gicp_tracker`` (and stored in
     ``systems`` if given).
     """
-    from drake_dock.perception.gicp import station_gicp_model
-    from drake_dock.station_model import station_model_cloud
+    from drake_dock.perception.gicp import station_gicp_model, station_registration_cloud
     from drake_dock.systems.goicp_initializer import GoIcpInitializer
     from drake_dock.systems.point_cloud_preprocessor import PointCloudPreprocessor
 
@@ -194,7 +193,7 @@ def add_station_pose_estimator(
         preprocess = dataclasses.replace(preprocess, voxel_size_m=config.voxel_size_m)
     preprocessor = builder.AddSystem(PointCloudPreprocessor(K, preprocess, scenario.seed))
     initializer = builder.AddSystem(
-        GoIcpInitializer(station_model_cloud(config.model_spacing_m), config)
+        GoIcpInitializer(station_registration_cloud(config.model_spacing_m)[0], config)
     )
     tracker = builder.AddSystem(
         GicpTracker(

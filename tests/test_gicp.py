@@ -1,0 +1,128 @@
+"""GICP refinement (2.29)-(2.32), 5.2.2: from 5 cm / 5 deg off to < 5 mm / 0.2 deg on a noise-free
+render; the visible-model culling; fitness; loss detection's motion check."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from drake_dock.config.perception import GicpConfig
+from drake_dock.perception.gicp import alignment_quality, refine, station_gicp_model
+from drake_dock.perception.preprocess import preprocess_depth
+from drake_dock.scenario import Scenario
+from drake_dock.systems.gicp_tracker import plausible_motion
+
+
+@pytest.fixture(scope="module")
+def model():
+    return station_gicp_model(0.004)
+
+
+@pytest.fixture(scope="module")
+def view():
+    """Noise-free render from the default start; the station sits at the map origin."""
+    from drake_dock.rendering import render_frame
+
+    frame = render_frame(Scenario(), (1.9, 0.25, math.radians(5.0)))
+    X_WO = frame.X_WO.GetAsMatrix4()
+    cloud = preprocess_depth(frame.depth, frame.K, X_WO)
+    assert cloud.valid
+    return cloud, X_WO, frame.K
+
+
+def _offsets():
+    """5 cm along each axis, and 5 cm + 5 deg in mixed directions (about the station centre)."""
+    rng = np.random.default_rng(0)
+    out = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            X = np.eye(4)
+            X[axis, 3] = 0.05 * sign
+            out.append(X)
+    for _ in range(4):
+        d = rng.normal(size=3)
+        a = rng.normal(size=3)
+        R = Rotation.from_rotvec(a / np.linalg.norm(a) * math.radians(5.0)).as_matrix()
+        centre = np.array([0.0, 0.0, 0.33])
+        X = np.eye(4)
+        X[:3, :3] = R
+        X[:3, 3] = centre - R @ centre + 0.05 * d / np.linalg.norm(d)
+        out.append(X)
+    return out
+
+
+def _errors(X_SW):
+    """Position [m] and geodesic angle [deg] of the estimated X_WS against the truth (identity)."""
+    X_WS = np.linalg.inv(X_SW)
+    return (
+        float(np.linalg.norm(X_WS[:3, 3])),
+        math.degrees(Rotation.from_matrix(X_WS[:3, :3]).magnitude()),
+    )
+
+
+def test_gicp_converges_from_5cm_5deg(model, view):
+    cloud, X_WO, K = view
+    for X_init in _offsets():
+        position, angle = _errors(X_init)
+        assert position > 0.04 or angle > 4.9
+        result = refine(cloud.tracking_points_W, model, X_init, GicpConfig(), view=(X_WO, K))
+        position, angle = _errors(result.X_SW)
+        assert position < 0.005 and angle < 0.2, (position, angle)
+        assert result.fitness > 0.9 and result.inlier_rmse_m < 0.005
+
+
+def test_visible_model_culls_back_faces_and_occluded_points(model, view):
+    _, X_WO, K = view
+    visible = model.visible_from(np.eye(4), X_WO, K)
+    points, normals = model.points[visible], model.normals[visible]
+    camera = X_WO[:3, 3]
+    assert 0.2 * len(model.points) < visible.sum() < 0.8 * len(model.points)
+    # Every visible point faces the camera; the panel's rear and the back posts' rear are gone.
+    assert np.all(np.einsum("ij,ij->i", normals, camera - points) > 0)
+    from drake_dock.station_geometry import PANEL
+
+    rear_x = PANEL.centre[0] - PANEL.size[0] / 2
+    inner = np.abs(model.points[:, [1, 2]] - PANEL.centre[1:]) < 0.6 * np.array(PANEL.size[1:]) / 2
+    panel_rear = (np.abs(model.points[:, 0] - rear_x) < 1e-3) & inner.all(axis=1)
+    assert panel_rear.sum() > 100 and not np.any(visible & panel_rear)
+
+
+def test_open3d_backend_runs(model, view):
+    cloud, _, _ = view
+    X_init = np.eye(4)
+    X_init[1, 3] = 0.01
+    config = GicpConfig(backend="open3d", visibility_rounds=1)
+    result = refine(cloud.tracking_points_W, model, X_init, config)
+    position, angle = _errors(result.X_SW)
+    assert position < 0.02 and angle < 1.0
+
+
+def test_fitness_drops_when_misaligned(model, view):
+    cloud, _, _ = view
+    good, _ = alignment_quality(cloud.tracking_points_W, model, np.eye(4), 0.02)
+    X = np.eye(4)
+    X[1, 3] = 0.3
+    bad, _ = alignment_quality(cloud.tracking_points_W, model, X, 0.02)
+    assert good > 0.9 and bad < 0.5
+
+
+def test_small_clouds_and_unknown_backends():
+    model = station_gicp_model(0.02)
+    result = refine(np.zeros((3, 3)), model, np.eye(4))
+    assert not result.converged and result.fitness == 0.0
+    with pytest.raises(ValueError, match="backend"):
+        refine(model.points[:200], model, np.eye(4), GicpConfig(backend="nope"))
+
+
+def test_motion_check_rejects_impossible_jumps():
+    X0 = np.eye(4)
+    X1 = np.eye(4)
+    X1[0, 3] = 0.05
+    assert plausible_motion(X0, X1, 0.1, 1.0, 90.0, 0.1)
+    X1[0, 3] = 0.5
+    assert not plausible_motion(X0, X1, 0.1, 1.0, 90.0, 0.1)
+    X2 = np.eye(4)
+    X2[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    assert not plausible_motion(X0, X2, 0.1, 1.0, 90.0, 0.1)
+    assert plausible_motion(X0, X2, 1.0, 1.0, 90.0, 0.1)

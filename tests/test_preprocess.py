@@ -1,0 +1,105 @@
+"""Point-cloud preprocessing (5.1): back-projection, oriented plane removal, station left over;
+degenerate images give an invalid cloud, never an exception."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from drake_dock.config.perception import PreprocessConfig
+from drake_dock.perception import preprocess as pp
+from drake_dock.perception.gicp import station_registration_cloud
+from drake_dock.scenario import Scenario
+
+
+@pytest.fixture(scope="module")
+def frame():
+    from drake_dock.rendering import render_frame
+
+    return render_frame(Scenario(), (1.9, 0.25, math.radians(5.0)))
+
+
+def test_back_projection_inverts_the_pinhole_model():
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    depth = np.full((480, 640), np.inf, dtype=np.float32)
+    depth[100, 400] = 2.0
+    depth[300, 50] = 1.5
+    points = pp.depth_to_points_O(depth, K)
+    assert points.shape == (2, 3)
+    for p in points:
+        u = K[0, 0] * p[0] / p[2] + K[0, 2]
+        v = K[1, 1] * p[1] / p[2] + K[1, 2]
+        assert (round(v), round(u)) in {(100, 400), (300, 50)}
+    # A window and a stride only select pixels.
+    assert len(pp.depth_to_points_O(depth, K, window=(390, 90, 410, 110))) == 1
+    assert len(pp.depth_to_points_O(depth, K, stride=2)) == 2
+
+
+def test_plane_orientation_constraint():
+    assert pp.classify_plane([0, 0, 1], 10) == "floor"
+    assert pp.classify_plane([0, 0.05, -1], 10) == "floor"
+    assert pp.classify_plane([1, 0, 0.1], 10) == "wall"
+    assert pp.classify_plane([1, 0, 1], 10) == "other"
+
+
+def test_render_leaves_the_station_without_floor_and_wall(frame):
+    cloud = pp.preprocess_depth(frame.depth, frame.K, frame.X_WO.GetAsMatrix4(), timestamp_s=1.5)
+    assert cloud.valid, cloud.reason
+    assert cloud.timestamp_s == 1.5
+    kinds = sorted(kind for kind, _, _ in cloud.planes)
+    assert kinds == ["floor", "wall"]
+    floor = next(p for p in cloud.planes if p[0] == "floor")
+    assert abs(floor[2]) < 0.01  # the floor plane z = 0
+    # What is left lies on the station (at the origin of the default scenario).
+    model = station_registration_cloud(0.005)[0]
+    for points in (cloud.points_W, cloud.tracking_points_W):
+        d, _ = cKDTree(model).query(points)
+        assert np.mean(d < 0.02) > 0.97
+        assert 200 < len(points) < 8000
+    assert len(cloud.tracking_points_W) > 2 * len(cloud.points_W)
+    # ... and covers it: the panel, both front posts and the funnel are all there.
+    p = cloud.points_W
+    assert p[:, 1].min() < -0.12 and p[:, 1].max() > 0.12
+    assert p[:, 2].max() > 0.6 and p[:, 0].max() > 0.15
+    # Voxel grid: no two points closer than about a voxel.
+    d2, _ = cKDTree(p).query(p, k=2)
+    assert np.median(d2[:, 1]) > 0.6 * PreprocessConfig().voxel_size_m
+
+
+@pytest.mark.parametrize(
+    "depth",
+    [
+        np.zeros((0, 0), dtype=np.float32),
+        np.full((48, 64), np.nan, dtype=np.float32),
+        np.full((48, 64), np.inf, dtype=np.float32),
+        np.zeros((48, 64), dtype=np.float32),
+    ],
+    ids=["empty", "all-nan", "no-return", "zeros"],
+)
+def test_degenerate_images_give_an_invalid_cloud(depth):
+    K = np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]])
+    cloud = pp.preprocess_depth(depth, K, np.eye(4))
+    assert not cloud.valid and cloud.reason
+    assert cloud.points_W.shape == (0, 3)
+
+
+def test_a_tiny_cloud_is_invalid():
+    K = np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]])
+    depth = np.full((48, 64), np.inf, dtype=np.float32)
+    depth[20:23, 30:33] = 1.0  # nine points
+    cloud = pp.preprocess_depth(depth, K, np.eye(4))
+    assert not cloud.valid and "points left" in cloud.reason
+
+
+def test_a_large_vertical_plane_is_a_wall_but_a_station_face_is_not():
+    rng = np.random.default_rng(0)
+    y, z = np.meshgrid(np.linspace(-1.5, 1.5, 120), np.linspace(0.05, 2.0, 80))
+    wall = np.column_stack([np.full(y.size, -1.2), y.ravel(), z.ravel()])
+    panel_y, panel_z = np.meshgrid(np.linspace(-0.14, 0.14, 30), np.linspace(0.4, 0.62, 24))
+    panel = np.column_stack([np.full(panel_y.size, 0.076), panel_y.ravel(), panel_z.ravel()])
+    points = np.vstack([wall, panel]) + rng.normal(0, 0.001, (len(wall) + len(panel), 3))
+    config = PreprocessConfig(plane_min_points=100)
+    rest, planes = pp.remove_planes(points, config)
+    assert [kind for kind, _, _ in planes] == ["wall"]
+    assert len(rest) == len(panel)  # the station's panel, a smaller vertical plane, stays
