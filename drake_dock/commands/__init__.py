@@ -12,6 +12,7 @@ COMMAND_MODULES = [
     "dock",
     "campaign",
     "evaluate",
+    "evaluate_pose",
     "hardware",
     "emulate",
     "replay",

@@ -1,0 +1,361 @@
+"""``drake-dock evaluate-pose``: the thesis's pose-estimation experiment (Table 6.1) in simulation.
+
+Three robot poses with the station in view at about 1.6, 2.1 and 2.1 m; at each, ``--trials``
+trials with fresh sensor noise (the scenario's ``noise``): preprocess the depth image, GO-ICP with
+verification (the initial pose), then GICP tracking updates on fresh frames from that pose (the
+refined pose). Errors are against the true station pose: position = Euclidean distance of the
+station origin, attitude = geodesic angle (2.4.6). Written to ``DIR``:
+
+* ``pose_table.csv`` / ``pose_table.md``: one row per pose, Table 6.1's columns (the Markdown file
+  also holds the thesis's SITL rows);
+* ``pose_trials.csv``: one row per trial;
+* ``pose_table.png``: errors per pose.
+
+A trial succeeds when GO-ICP returned a verified pose and the refined pose is within
+``SUCCESS_POSITION_M`` and ``SUCCESS_ATTITUDE_DEG`` of the truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAME = "evaluate-pose"
+HELP = "Thesis Table 6.1: GO-ICP + GICP pose errors at three poses, N noisy trials each."
+
+# Robot poses in the station frame S: x [m] out of the docking face, y [m], yaw [deg] relative to
+# the station's (0 = facing away from it, camera looking at it). Distances 1.6, 2.13, 2.13 m.
+POSES_S = [(1.6, 0.0, 0.0), (2.1, 0.35, 8.0), (2.1, -0.35, -8.0)]
+SUCCESS_POSITION_M = 0.02
+SUCCESS_ATTITUDE_DEG = 2.0
+# GICP tracking updates (fresh frames) after the initialisation.
+GICP_UPDATES = 3
+# Thesis Table 6.1 (SITL): GO-ICP pos [m], att [deg], GICP pos, att, success [%], distance [m],
+# normalised error [%], GO-ICP runtime [s].
+THESIS_TABLE_6_1 = [
+    (0.045, 0.534, 0.048, 0.292, 100, 2.08, 2, 3.51),
+    (0.051, 0.618, 0.053, 0.890, 100, 1.58, 3, 5.13),
+    (0.061, 0.954, 0.050, 0.879, 80, 2.10, 2, 3.02),
+]
+COLUMNS = [
+    "pose",
+    "goicp_position_error_m",
+    "goicp_attitude_error_deg",
+    "gicp_position_error_m",
+    "gicp_attitude_error_deg",
+    "success_rate_pct",
+    "distance_m",
+    "normalized_error_pct",
+    "goicp_runtime_s",
+    "trials",
+    "rejected_flips",
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="scenario YAML file")
+    parser.add_argument("--out", default="out/evaluate_pose", help="output folder")
+    parser.add_argument("--trials", type=int, default=5, help="noisy trials per pose (default 5)")
+    parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    parser.add_argument(
+        "--planar", action="store_true", help="GO-ICP with the planar prior (default: full SO(3))"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from drake_dock.cli import UserError
+    from drake_dock.scenario import load_scenario
+
+    if args.trials < 1:
+        raise UserError(f"--trials must be at least 1, got {args.trials}")
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario.seed = int(args.seed)
+    if args.planar:
+        scenario.perception.goicp = dataclasses.replace(
+            scenario.perception.goicp, planar_prior=True
+        )
+    rows, trials = evaluate_pose(scenario, args.trials, progress=True)
+    out = Path(args.out)
+    write_outputs(out, rows, trials)
+    print(format_markdown(rows))
+    print(f"wrote {out / 'pose_table.csv'}, pose_table.md, pose_trials.csv, pose_table.png")
+    return 0 if all(r["success_rate_pct"] == 100.0 for r in rows) else 1
+
+
+def robot_poses_W(scenario) -> list[tuple[float, float, float]]:
+    """(x, y, yaw [rad]) in the map of the three evaluation poses."""
+    st = scenario.station_pose
+    c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+    return [
+        (st.x + c * x - s * y, st.y + s * x + c * y, st.yaw_rad + math.radians(yaw))
+        for x, y, yaw in POSES_S
+    ]
+
+
+def pose_errors(X_WS_est: np.ndarray, X_WS_true: np.ndarray) -> tuple[float, float]:
+    """(position error [m], geodesic attitude error [deg])."""
+    dp = float(np.linalg.norm(X_WS_est[:3, 3] - X_WS_true[:3, 3]))
+    R = X_WS_true[:3, :3].T @ X_WS_est[:3, :3]
+    angle = math.degrees(math.acos(min(1.0, max(-1.0, (np.trace(R) - 1.0) / 2.0))))
+    return dp, angle
+
+
+class PosePipeline:
+    """Preprocessing, GO-ICP initialisation and GICP refinement, prepared once per scenario."""
+
+    def __init__(self, scenario):
+        from drake_dock.perception.distance_transform import cached_distance_transform
+        from drake_dock.perception.gicp import station_gicp_model, station_registration_cloud
+
+        self.scenario = scenario
+        self.config = scenario.perception
+        self.K = scenario.camera.intrinsics()
+        self.model = station_registration_cloud(self.config.model_spacing_m)[0]
+        g = self.config.goicp
+        self.dt = cached_distance_transform(self.model, g.dt_grid_size, g.dt_extent_factor)
+        self.gicp_model = station_gicp_model(
+            self.config.gicp.model_spacing_m, self.config.gicp.covariance_neighbours
+        )
+
+    def preprocess(self, depth, X_WO, seed=0):
+        from drake_dock.perception.preprocess import preprocess_depth
+
+        return preprocess_depth(depth, self.K, X_WO, self.config.preprocess, seed=seed)
+
+    def initialize(self, cloud, seed=0):
+        from drake_dock.perception.pose_verification import estimate_initial_pose
+
+        goicp = dataclasses.replace(self.config.goicp, seed=self.config.goicp.seed + seed)
+        return estimate_initial_pose(
+            cloud.points_W, cloud.X_WO, self.model, goicp, self.config.verification, self.dt
+        )
+
+    def refine(self, cloud, X_WS):
+        from drake_dock.perception.gicp import refine
+
+        result = refine(
+            cloud.tracking_points_W,
+            self.gicp_model,
+            np.linalg.inv(X_WS),
+            self.config.gicp,
+            view=(cloud.X_WO, self.K),
+        )
+        return np.linalg.inv(result.X_SW), result
+
+
+def evaluate_pose(scenario, trials: int = 5, progress: bool = False):
+    """Run the experiment; returns (one summary dict per pose, one dict per trial)."""
+    from drake_dock.geometry import X_WS_from_planar
+    from drake_dock.rendering import render_frame
+    from drake_dock.sensor_noise import add_depth_noise
+
+    pipeline = PosePipeline(scenario)
+    st = scenario.station_pose
+    X_WS_true = X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4()
+    rows, records = [], []
+    for index, pose in enumerate(robot_poses_W(scenario)):
+        frame = render_frame(scenario, pose)
+        X_WO = frame.X_WO.GetAsMatrix4()
+        distance = math.hypot(pose[0] - st.x, pose[1] - st.y)
+        for trial in range(trials):
+            rng = np.random.default_rng([scenario.seed, index, trial])
+            record = {"pose": index + 1, "trial": trial + 1, "distance_m": distance}
+            cloud = pipeline.preprocess(add_depth_noise(frame.depth, scenario.noise, rng), X_WO)
+            init = pipeline.initialize(cloud, seed=trial) if cloud.valid else None
+            record["cloud_points"] = len(cloud.points_W)
+            record["goicp_runtime_s"] = init.runtime_s if init else math.nan
+            record["rejected_flips"] = init.rejected_flips if init else 0
+            record["goicp_verified"] = bool(init and init.X_WS is not None)
+            nan_errors = dict.fromkeys(
+                [
+                    "goicp_position_error_m",
+                    "goicp_attitude_error_deg",
+                    "gicp_position_error_m",
+                    "gicp_attitude_error_deg",
+                ],
+                math.nan,
+            )
+            record.update(nan_errors)
+            if record["goicp_verified"]:
+                p, a = pose_errors(init.X_WS, X_WS_true)
+                record["goicp_position_error_m"], record["goicp_attitude_error_deg"] = p, a
+                X_WS = init.X_WS
+                start = time.perf_counter()
+                for _ in range(GICP_UPDATES):
+                    noisy = add_depth_noise(frame.depth, scenario.noise, rng)
+                    update = pipeline.preprocess(noisy, X_WO)
+                    if update.valid:
+                        X_WS, _ = pipeline.refine(update, X_WS)
+                record["gicp_time_s"] = (time.perf_counter() - start) / GICP_UPDATES
+                p, a = pose_errors(X_WS, X_WS_true)
+                record["gicp_position_error_m"], record["gicp_attitude_error_deg"] = p, a
+            record["success"] = bool(
+                record["goicp_verified"]
+                and record["gicp_position_error_m"] <= SUCCESS_POSITION_M
+                and record["gicp_attitude_error_deg"] <= SUCCESS_ATTITUDE_DEG
+            )
+            records.append(record)
+            if progress:
+                print(
+                    f"pose {index + 1} trial {trial + 1}: GO-ICP "
+                    f"{record['goicp_position_error_m']:.4f} m / "
+                    f"{record['goicp_attitude_error_deg']:.2f} deg in "
+                    f"{record['goicp_runtime_s']:.2f} s; GICP "
+                    f"{record['gicp_position_error_m']:.4f} m / "
+                    f"{record['gicp_attitude_error_deg']:.3f} deg",
+                    flush=True,
+                )
+        rows.append(_summarise(index + 1, [r for r in records if r["pose"] == index + 1]))
+    return rows, records
+
+
+def _summarise(pose: int, trials: list[dict]) -> dict:
+    def mean(key):
+        values = [t[key] for t in trials if not math.isnan(t[key])]
+        return float(np.mean(values)) if values else math.nan
+
+    distance = trials[0]["distance_m"]
+    gicp_position = mean("gicp_position_error_m")
+    return {
+        "pose": pose,
+        "goicp_position_error_m": mean("goicp_position_error_m"),
+        "goicp_attitude_error_deg": mean("goicp_attitude_error_deg"),
+        "gicp_position_error_m": gicp_position,
+        "gicp_attitude_error_deg": mean("gicp_attitude_error_deg"),
+        "success_rate_pct": 100.0 * sum(t["success"] for t in trials) / len(trials),
+        "distance_m": distance,
+        "normalized_error_pct": 100.0 * gicp_position / distance,
+        "goicp_runtime_s": mean("goicp_runtime_s"),
+        "trials": len(trials),
+        "rejected_flips": int(sum(t["rejected_flips"] for t in trials)),
+    }
+
+
+def format_markdown(rows: list[dict]) -> str:
+    head = (
+        "| pose | GO-ICP pos. err. [m] | GO-ICP att. err. [deg] | GICP pos. err. [m] | "
+        "GICP att. err. [deg] | success [%] | distance [m] | normalised err. [%] | "
+        "GO-ICP runtime [s] |"
+    )
+    lines = ["Pose estimation in simulation (thesis Table 6.1 layout)", "", head, "|" + "---|" * 9]
+    for r in rows:
+        lines.append(
+            f"| {r['pose']} | {r['goicp_position_error_m']:.4f} | "
+            f"{r['goicp_attitude_error_deg']:.3f} | {r['gicp_position_error_m']:.4f} | "
+            f"{r['gicp_attitude_error_deg']:.3f} | {r['success_rate_pct']:.0f} | "
+            f"{r['distance_m']:.2f} | {r['normalized_error_pct']:.2f} | "
+            f"{r['goicp_runtime_s']:.3f} |"
+        )
+    lines += ["", "Thesis Table 6.1 (SITL, Gazebo):", "", head, "|" + "---|" * 9]
+    for i, t in enumerate(THESIS_TABLE_6_1, start=1):
+        lines.append(f"| {i} | " + " | ".join(str(v) for v in t) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(out: Path, rows: list[dict], trials: list[dict]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "pose_table.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    keys = list(trials[0].keys()) if trials else []
+    for t in trials:
+        keys += [k for k in t if k not in keys]
+    with open(out / "pose_trials.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys, restval="")
+        writer.writeheader()
+        writer.writerows(trials)
+    (out / "pose_table.md").write_text(format_markdown(rows))
+    _plot(out / "pose_table.png", rows, trials)
+
+
+def _plot(path: Path, rows: list[dict], trials: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    poses = [r["pose"] for r in rows]
+    labels = [f"pose {r['pose']}\n{r['distance_m']:.2f} m" for r in rows]
+    for ax, key, unit, scale in (
+        (axes[0], "position_error_m", "position error [mm]", 1000.0),
+        (axes[1], "attitude_error_deg", "attitude error [deg]", 1.0),
+    ):
+        for offset, stage, colour in ((-0.18, "goicp", "tab:orange"), (0.18, "gicp", "tab:blue")):
+            for pose in poses:
+                values = [scale * t[f"{stage}_{key}"] for t in trials if t["pose"] == pose]
+                ax.scatter(np.full(len(values), pose + offset), values, s=12, color=colour)
+            means = [scale * r[f"{stage}_{key}"] for r in rows]
+            ax.bar(
+                np.array(poses) + offset,
+                means,
+                width=0.32,
+                alpha=0.4,
+                color=colour,
+                label="GO-ICP" if stage == "goicp" else "GICP",
+            )
+        ax.set_xticks(poses, labels)
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("Station pose errors (bars: means; dots: trials)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict:
+    """Wall-clock seconds of each perception stage on the default view (for benchmarks).
+
+    Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame), ``goicp`` (full
+    SO(3)), ``goicp_planar``, ``gicp`` (one tracking update, small_gicp) and ``gicp_open3d``.
+    """
+    from drake_dock.perception import goicp
+    from drake_dock.perception.gicp import refine
+    from drake_dock.rendering import render_frame
+    from drake_dock.sensor_noise import add_depth_noise
+
+    pipeline = PosePipeline(scenario)
+    pose = robot_poses_W(scenario)[1]
+    frame = render_frame(scenario, pose)
+    X_WO = frame.X_WO.GetAsMatrix4()
+    rng = np.random.default_rng(seed)
+    depths = [add_depth_noise(frame.depth, scenario.noise, rng) for _ in range(repeats)]
+    times = {k: [] for k in ("preprocess", "goicp", "goicp_planar", "gicp", "gicp_open3d")}
+    clouds = []
+    pipeline.preprocess(depths[0], X_WO)  # warm-up
+    for depth in depths:
+        start = time.perf_counter()
+        clouds.append(pipeline.preprocess(depth, X_WO))
+        times["preprocess"].append(time.perf_counter() - start)
+    g = pipeline.config.goicp
+    goicp.register(clouds[0].points_W, pipeline.model, g, distance_transform=pipeline.dt)
+    for i, cloud in enumerate(clouds):
+        for key, planar in (("goicp", False), ("goicp_planar", True)):
+            params = dataclasses.replace(g, planar_prior=planar, seed=i)
+            result = goicp.register(
+                cloud.points_W, pipeline.model, params, distance_transform=pipeline.dt
+            )
+            times[key].append(result.runtime_s)
+    from drake_dock.geometry import X_WS_from_planar
+
+    st = scenario.station_pose
+    X_SW = np.linalg.inv(X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4())
+    for i, cloud in enumerate(clouds):
+        X = X_SW.copy()
+        X[:3, 3] += np.random.default_rng(i).normal(0, 0.01, 3)  # a tracking step's offset
+        for key, backend in (("gicp", "small_gicp"), ("gicp_open3d", "open3d")):
+            config = dataclasses.replace(pipeline.config.gicp, backend=backend)
+            result = refine(
+                cloud.tracking_points_W, pipeline.gicp_model, X, config, view=(X_WO, pipeline.K)
+            )
+            times[key].append(result.runtime_s)
+    return times

@@ -1,0 +1,53 @@
+"""Benchmark of the perception stages: medians of wall-clock time per call.
+
+    .venv/bin/python scripts/bench_perception.py [--repeats 10] [--out bench_perception.json]
+
+On VTK renders (drake_dock.rendering.render_frame) from the second Table 6.1 pose (station at
+2.1 m) with the scenario's sensor noise, fresh per repeat:
+
+* ``preprocess``: one 640x480 depth frame -> station cloud (and the tracking cloud);
+* ``goicp`` / ``goicp_planar``: GO-ICP on that cloud, full SO(3) / planar prior (the distance
+  transform is loaded from its cache, not timed);
+* ``gicp`` / ``gicp_open3d``: one tracking update from a 1 cm offset, small_gicp / Open3D.
+
+Times are wall-clock on whatever else the machine runs; the JSON keeps every sample.
+"""
+
+import argparse
+import json
+
+import numpy as np
+
+from drake_dock.commands.evaluate_pose import perception_stage_timings
+from drake_dock.paths import DIAGRAMS_DIR
+from drake_dock.scenario import load_scenario
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=10, help="frames (default 10)")
+    parser.add_argument("--scenario", default=str(DIAGRAMS_DIR / "sim.yaml"))
+    parser.add_argument("--out", default="bench_perception.json", help="JSON output file")
+    args = parser.parse_args()
+    times = perception_stage_timings(load_scenario(args.scenario), args.repeats)
+    summary = {
+        name: {
+            "median_ms": 1000 * float(np.median(v)),
+            "p95_ms": 1000 * float(np.percentile(v, 95)),
+            "n": len(v),
+            "samples_ms": [round(1000 * x, 3) for x in v],
+        }
+        for name, v in times.items()
+    }
+    for name, s in summary.items():
+        print(
+            f"{name:14s} median {s['median_ms']:8.1f} ms   p95 {s['p95_ms']:8.1f} ms   n={s['n']}"
+        )
+    with open(args.out, "w") as f:
+        json.dump(summary, f, indent=2)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
