@@ -130,7 +130,11 @@ def add_perception(builder: DiagramBuilder, scenario: Scenario, ports: RobotIoPo
     Returns (station-pose estimate port, preprocessed-cloud port or None, the system that answers
     ``goicp_runtime_s(root_context)``).
     """
-    raise NotImplementedError("perception systems are wired once they exist")
+    from drake_dock.systems.gicp_tracker import add_station_pose_estimator
+
+    return add_station_pose_estimator(
+        builder, scenario, ports.depth_image, ports.robot_state, systems
+    )
 
 
 def _add(builder, system, name: str, systems: dict):

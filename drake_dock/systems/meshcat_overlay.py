@@ -30,7 +30,7 @@ class MeshcatOverlay(LeafSystem):
         name: MeshcatOverlay
         input_ports:
         - station_pose (abstract: object with X_WS and valid)
-        - point_cloud (abstract: object with points (N, 3) in W; optional)
+        - point_cloud (abstract: object with points_W (N, 3); optional)
         - predicted_path (vector (N + 1) * 6 planar states; optional)
         - phase (1)
         - robot_state (6)
@@ -93,7 +93,7 @@ class MeshcatOverlay(LeafSystem):
             m.SetProperty(marker, "visible", code == phase, t)
             m.SetTransform(marker, RigidTransform([x[0], x[1], 0.8]), t)
         cloud = self._cloud.Eval(context)
-        points = getattr(cloud, "points", None) if cloud is not None else None
+        points = getattr(cloud, "points_W", None) if cloud is not None else None
         if points is not None and len(points):
             pc = PointCloud(len(points), Fields(BaseField.kXYZs))
             pc.mutable_xyzs()[:] = np.asarray(points, dtype=float).T
