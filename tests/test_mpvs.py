@@ -298,3 +298,12 @@ def test_dock_speed_limit_shrinks_near_the_docked_pose():
     assert speeds.max() <= limit + 2e-3
     assert speeds.max() > 0.5 * limit  # it does move, at the limit
     assert U is not None
+
+
+def test_bad_configuration_is_rejected():
+    with pytest.raises(ValueError, match="formulation"):
+        MpvsPolicy(_short_cfg(formulation="dms"), PARAMS, K)
+    with pytest.raises(ValueError, match="snopt or ipopt"):
+        MpvsPolicy(_short_cfg(formulation="nlp", solver="osqp"), PARAMS, K)
+    with pytest.raises(ValueError, match="unknown solver"):
+        MpvsRti(_short_cfg(solver="gurobi_free"), PARAMS, K)

@@ -69,12 +69,18 @@ class MpvsPolicy:
     def __init__(self, cfg: ControlConfig, vehicle: VehicleParams, K: np.ndarray, solver=None):
         self.cfg, self.vehicle, self.K = cfg, vehicle, np.asarray(K, dtype=float)
         self.N = int(cfg.horizon_steps)
-        if cfg.formulation == "nlp":
+        if cfg.formulation not in ("rti", "nlp"):
+            raise ValueError(f"unknown formulation {cfg.formulation!r}; choose rti or nlp")
+        if solver is not None:
+            self.solver = solver
+        elif cfg.formulation == "nlp":
             from drake_dock.control.mpvs_nlp import MpvsNlp
 
-            self.solver = solver or MpvsNlp(cfg, vehicle, K, solver=cfg.solver)
+            if cfg.solver not in ("snopt", "ipopt"):
+                raise ValueError(f"the full NLP needs snopt or ipopt, not {cfg.solver!r}")
+            self.solver = MpvsNlp(cfg, vehicle, K, solver=cfg.solver)
         else:
-            self.solver = solver or MpvsRti(cfg, vehicle, K)
+            self.solver = MpvsRti(cfg, vehicle, K)
         self.s_star = desired_features_px(self.K)
         self.reset()
 
