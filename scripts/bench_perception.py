@@ -30,6 +30,7 @@ def main() -> int:
     parser.add_argument("--out", default="bench_perception.json", help="JSON output file")
     args = parser.parse_args()
     times = perception_stage_timings(load_scenario(args.scenario), args.repeats)
+    failures = {k: times.pop(k) for k in list(times) if k.endswith("_failures")}
     summary = {
         name: {
             "median_ms": 1000 * float(np.median(v)),
@@ -40,9 +41,10 @@ def main() -> int:
         for name, v in times.items()
     }
     for name, s in summary.items():
-        print(
-            f"{name:14s} median {s['median_ms']:8.1f} ms   p95 {s['p95_ms']:8.1f} ms   n={s['n']}"
-        )
+        print(f"{name:14s} median {s['median_ms']:8.1f} ms   p95 {s['p95_ms']:8.1f} ms  n={s['n']}")
+    for name, flags in failures.items():
+        summary[name] = {"count": int(sum(flags)), "n": len(flags)}
+        print(f"{name}: {int(sum(flags))} of {len(flags)} more than 5 cm / 5 deg off")
     with open(args.out, "w") as f:
         json.dump(summary, f, indent=2)
     print(f"wrote {args.out}")

@@ -2,9 +2,10 @@
 
 Three robot poses with the station in view at about 1.6, 2.1 and 2.1 m; at each, ``--trials``
 trials with fresh sensor noise (the scenario's ``noise``): preprocess the depth image, GO-ICP with
-verification (the initial pose), then GICP tracking updates on fresh frames from that pose (the
-refined pose). Errors are against the true station pose: position = Euclidean distance of the
-station origin, attitude = geodesic angle (2.4.6). Written to ``DIR``:
+verification (the initial pose), then ten GICP tracking updates on fresh frames from that pose,
+filtered as the tracker filters them (the refined pose). Errors are against the true station
+pose: position = Euclidean distance of the station origin, attitude = geodesic angle (2.4.6).
+Written to ``DIR``:
 
 * ``pose_table.csv`` / ``pose_table.md``: one row per pose, Table 6.1's columns (the Markdown file
   also holds the thesis's SITL rows);
@@ -34,8 +35,10 @@ HELP = "Thesis Table 6.1: GO-ICP + GICP pose errors at three poses, N noisy tria
 POSES_S = [(1.6, 0.0, 0.0), (2.1, 0.35, 8.0), (2.1, -0.35, -8.0)]
 SUCCESS_POSITION_M = 0.02
 SUCCESS_ATTITUDE_DEG = 2.0
-# GICP tracking updates (fresh frames) after the initialisation.
-GICP_UPDATES = 3
+# GICP tracking updates (fresh frames, 0.1 s apart, 1 s in all) after the initialisation, each
+# filtered as the tracker does (GicpConfig.smoothing_time_constant_s).
+GICP_UPDATES = 10
+TRACKING_PERIOD_S = 0.1
 # Thesis Table 6.1 (SITL): GO-ICP pos [m], att [deg], GICP pos, att, success [%], distance [m],
 # normalised error [%], GO-ICP runtime [s].
 THESIS_TABLE_6_1 = [
@@ -155,6 +158,7 @@ def evaluate_pose(scenario, trials: int = 5, progress: bool = False):
     from drake_dock.geometry import X_WS_from_planar
     from drake_dock.rendering import render_frame
     from drake_dock.sensor_noise import add_depth_noise
+    from drake_dock.systems.gicp_tracker import blend_poses, smoothing_weight
 
     pipeline = PosePipeline(scenario)
     st = scenario.station_pose
@@ -188,11 +192,14 @@ def evaluate_pose(scenario, trials: int = 5, progress: bool = False):
                 record["goicp_position_error_m"], record["goicp_attitude_error_deg"] = p, a
                 X_WS = init.X_WS
                 start = time.perf_counter()
-                for _ in range(GICP_UPDATES):
+                tau = pipeline.config.gicp.smoothing_time_constant_s
+                for k in range(GICP_UPDATES):
                     noisy = add_depth_noise(frame.depth, scenario.noise, rng)
                     update = pipeline.preprocess(noisy, X_WO)
                     if update.valid:
-                        X_WS, _ = pipeline.refine(update, X_WS)
+                        X_new, _ = pipeline.refine(update, X_WS)
+                        alpha = 1.0 if k == 0 else smoothing_weight(TRACKING_PERIOD_S, tau)
+                        X_WS = blend_poses(X_WS, X_new, alpha)
                 record["gicp_time_s"] = (time.perf_counter() - start) / GICP_UPDATES
                 p, a = pose_errors(X_WS, X_WS_true)
                 record["gicp_position_error_m"], record["gicp_attitude_error_deg"] = p, a
@@ -317,6 +324,9 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
 
     Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame), ``goicp`` (full
     SO(3)), ``goicp_planar``, ``gicp`` (one tracking update, small_gicp) and ``gicp_open3d``.
+    GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a 1 m translation, so
+    that the identity (where its first ICP starts) is no hint; ``goicp_failures`` counts results
+    more than 5 cm / 5 deg from the truth (before verification, which would retry them).
     """
     from drake_dock.perception import goicp
     from drake_dock.perception.gicp import refine
@@ -336,19 +346,27 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
         start = time.perf_counter()
         clouds.append(pipeline.preprocess(depth, X_WO))
         times["preprocess"].append(time.perf_counter() - start)
-    g = pipeline.config.goicp
-    goicp.register(clouds[0].points_W, pipeline.model, g, distance_transform=pipeline.dt)
-    for i, cloud in enumerate(clouds):
-        for key, planar in (("goicp", False), ("goicp_planar", True)):
-            params = dataclasses.replace(g, planar_prior=planar, seed=i)
-            result = goicp.register(
-                cloud.points_W, pipeline.model, params, distance_transform=pipeline.dt
-            )
-            times[key].append(result.runtime_s)
     from drake_dock.geometry import X_WS_from_planar
 
     st = scenario.station_pose
-    X_SW = np.linalg.inv(X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4())
+    X_WS = X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4()
+    X_SW = np.linalg.inv(X_WS)
+    g = pipeline.config.goicp
+    goicp.register(clouds[0].points_W, pipeline.model, g, distance_transform=pipeline.dt)
+    times["goicp_failures"] = []
+    times["goicp_planar_failures"] = []
+    for i, cloud in enumerate(clouds):
+        yaw = rng.uniform(-np.pi, np.pi)
+        X_AW = np.eye(4)
+        X_AW[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        X_AW[:2, 3] = rng.uniform(-1.0, 1.0, 2)
+        data = cloud.points_W @ X_AW[:3, :3].T + X_AW[:3, 3]
+        for key, planar in (("goicp", False), ("goicp_planar", True)):
+            params = dataclasses.replace(g, planar_prior=planar, seed=i)
+            result = goicp.register(data, pipeline.model, params, distance_transform=pipeline.dt)
+            times[key].append(result.runtime_s)
+            position, angle = pose_errors(np.linalg.inv(result.transform), X_AW @ X_WS)
+            times[f"{key}_failures"].append(float(position > 0.05 or angle > 5.0))
     for i, cloud in enumerate(clouds):
         X = X_SW.copy()
         X[:3, 3] += np.random.default_rng(i).normal(0, 0.01, 3)  # a tracking step's offset

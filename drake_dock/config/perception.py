@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 class PreprocessConfig:
     """Depth image -> station cloud in the map frame (thesis 5.1, Fig. 5.2)."""
 
-    # Keep every k-th pixel in u and v in the first pass (1 = all 640 x 480 pixels): 3 still puts
-    # a point every 0.012 m at 2 m range, and the tracking pass below reads every pixel anyway.
-    pixel_stride: int = 3
+    # Keep every k-th pixel in u and v in the first pass (1 = all 640 x 480 pixels): 4 still puts
+    # a point every 0.016 m on the station at 2 m, plenty for GO-ICP's few hundred points; the
+    # tracking pass below reads every pixel of the station anyway.
+    pixel_stride: int = 4
     # Depth returns outside [min, max] are dropped [m].
     depth_min_m: float = 0.15
     depth_max_m: float = 5.0
@@ -32,7 +33,7 @@ class PreprocessConfig:
     floor_clearance_m: float = 0.015
     # Region of interest in the map frame: points outside the box are cropped [m]. Empty = no crop.
     roi_min_m: list[float] = field(default_factory=lambda: [-50.0, -50.0, -0.05])
-    roi_max_m: list[float] = field(default_factory=lambda: [50.0, 50.0, 1.5])
+    roi_max_m: list[float] = field(default_factory=lambda: [50.0, 50.0, 1.2])
     # Region of interest around the camera: points farther than this are cropped [m].
     max_range_m: float = 4.0
     # Statistical outlier removal: neighbours considered and the std-ratio threshold.
@@ -121,7 +122,7 @@ class GicpConfig:
     # Correspondence distance [m] of the first rounds and of the last, and the iteration limit of
     # one round.
     max_correspondence_distance_m: float = 0.08
-    fine_correspondence_distance_m: float = 0.03
+    fine_correspondence_distance_m: float = 0.02
     max_iterations: int = 60
     # Neighbours for the per-point covariances (2.29).
     covariance_neighbours: int = 10
@@ -134,6 +135,10 @@ class GicpConfig:
     # max station-relative speed [m/s] and yaw rate [deg/s] (with a floor of one step of each).
     max_speed_m_s: float = 1.0
     max_yaw_rate_deg_s: float = 90.0
+    # The station does not move in the map, so the tracker low-pass filters its good estimates
+    # there: X <- blend(X, X_gicp, 1 - exp(-dt / tau)) with this tau [s] (0: no filtering). It
+    # averages the depth noise (8.8 mm per point at 2.1 m) over the last few updates.
+    smoothing_time_constant_s: float = 0.3
     # Consecutive bad updates before the tracker reports loss and asks for re-initialisation.
     max_bad_updates: int = 3
     # Rounds of (visible model from the current estimate, GICP) per refinement when the camera
@@ -142,9 +147,12 @@ class GicpConfig:
     # Make the last round point-to-plane ICP (small_gicp): GICP's wider basin first, then the
     # plane fit's accuracy (0.05 deg instead of 0.3 deg on the noise-free station at 2 m).
     final_point_to_plane: bool = True
+    # Before the last round, drop data points farther from the visible model than this factor
+    # times the median distance (0: keep all).
+    outlier_trim_factor: float = 2.5
     model_spacing_m: float = 0.004
     # At most this many data points per refinement (random subsample; 0 = all).
-    max_data_points: int = 3000
+    max_data_points: int = 2000
 
 
 @dataclass

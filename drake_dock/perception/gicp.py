@@ -63,6 +63,24 @@ class GicpModel:
         self._k = int(covariance_neighbours)
         self._small = None
         self._open3d = None
+        self._visible_cache = None
+
+    def visible_model(self, X_WS: np.ndarray, X_WO: np.ndarray, K: np.ndarray) -> GicpModel:
+        """The model restricted to :meth:`visible_from`, prepared; reused while the station's
+        pose relative to the camera stays within 1 cm / 1 deg of the one it was built for (the
+        usual case between tracking updates)."""
+        X_OS = np.linalg.inv(X_WO) @ X_WS
+        cached = self._visible_cache
+        if cached is not None:
+            X_prev, model = cached
+            dR = X_prev[:3, :3].T @ X_OS[:3, :3]
+            angle = np.degrees(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
+            if np.linalg.norm(X_prev[:3, 3] - X_OS[:3, 3]) < 0.01 and angle < 1.0:
+                return model
+        visible = self.visible_from(X_WS, X_WO, K)
+        model = self.subset(visible) if visible.sum() >= 10 else self
+        self._visible_cache = (X_OS, model)
+        return model
 
     def subset(self, keep: np.ndarray) -> GicpModel:
         """The model restricted to ``keep`` (boolean or index array), prepared afresh."""
@@ -223,19 +241,33 @@ def refine(
     data = np.ascontiguousarray(data)
     if config.backend not in ("small_gicp", "open3d"):
         raise ValueError(f"unknown GICP backend {config.backend!r} (small_gicp or open3d)")
-    align = _refine_small_gicp if config.backend == "small_gicp" else _refine_open3d
+    if config.backend == "small_gicp":
+        align = _refine_small_gicp
+        source = _small_gicp_source(data, config.covariance_neighbours)
+    else:
+        align, source = _refine_open3d, data
     rounds = max(1, config.visibility_rounds) if view is not None else 1
     converged, iterations = False, 0
     for round_index in range(rounds):
         target = model
         if view is not None:
-            visible = model.visible_from(np.linalg.inv(X_SW), view[0], view[1])
-            if visible.sum() >= 10:
-                target = model.subset(visible)
+            target = model.visible_model(np.linalg.inv(X_SW), view[0], view[1])
         last = round_index == rounds - 1 and rounds > 1
         kind = "PLANE_ICP" if last and config.final_point_to_plane else "GICP"
         distance = config.fine_correspondence_distance_m if last else None
-        X_new, converged, n = align(data, target, X_SW, config, kind, distance)
+        round_source = source
+        if last and config.outlier_trim_factor > 0:
+            # Drop the points far from the (visible) model -- depth noise behind silhouettes,
+            # mixed surfaces -- before the accurate final round: they bias its in-plane rotation.
+            d, _ = target.tree.query(data @ X_SW[:3, :3].T + X_SW[:3, 3], k=1)
+            keep = d <= config.outlier_trim_factor * max(float(np.median(d)), 1e-4)
+            if keep.sum() >= 10:
+                round_source = (
+                    _small_gicp_source(data[keep], config.covariance_neighbours)
+                    if config.backend == "small_gicp"
+                    else data[keep]
+                )
+        X_new, converged, n = align(round_source, target, X_SW, config, kind, distance)
         iterations += n
         if not np.all(np.isfinite(X_new)):
             converged = False  # a diverged solve (Open3D can return NaN): keep the last pose
@@ -247,17 +279,22 @@ def refine(
     )
 
 
+def _small_gicp_source(data: np.ndarray, neighbours: int):
+    import small_gicp
+
+    source = small_gicp.PointCloud(data)
+    small_gicp.estimate_normals_covariances(
+        source, small_gicp.KdTree(source), num_neighbors=neighbours
+    )
+    return source
+
+
 def _refine_small_gicp(
-    data, model: GicpModel, X_init, config: GicpConfig, kind="GICP", distance=None
+    source, model: GicpModel, X_init, config: GicpConfig, kind="GICP", distance=None
 ):
     import small_gicp
 
     target, target_tree = model.small_gicp()
-    source = small_gicp.PointCloud(data)
-    source_tree = small_gicp.KdTree(source)
-    small_gicp.estimate_normals_covariances(
-        source, source_tree, num_neighbors=config.covariance_neighbours
-    )
     result = small_gicp.align(
         target,
         source,

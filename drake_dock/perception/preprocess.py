@@ -106,13 +106,16 @@ def transform_points(X_AB: np.ndarray, points_B: np.ndarray) -> np.ndarray:
 
 
 def crop_roi(points_W: np.ndarray, config: PreprocessConfig, camera_W: np.ndarray) -> np.ndarray:
-    """Keep points inside the map-frame ROI box and within max_range_m of the camera."""
+    """Keep points inside the map-frame ROI box (if set) and within max_range_m of the camera."""
     keep = np.ones(len(points_W), dtype=bool)
     if config.roi_min_m and config.roi_max_m:
-        keep &= np.all(points_W >= np.asarray(config.roi_min_m), axis=1)
-        keep &= np.all(points_W <= np.asarray(config.roi_max_m), axis=1)
+        lo, hi = config.roi_min_m, config.roi_max_m
+        for axis in range(3):
+            column = points_W[:, axis]
+            keep &= (column >= lo[axis]) & (column <= hi[axis])
     if config.max_range_m > 0:
-        keep &= np.sum((points_W - camera_W) ** 2, axis=1) <= config.max_range_m**2
+        d = points_W - camera_W
+        keep &= np.einsum("ij,ij->i", d, d) <= config.max_range_m**2
     return points_W[keep]
 
 
@@ -280,9 +283,10 @@ def tracking_cloud(
     station_W: np.ndarray,
     config: PreprocessConfig,
 ) -> np.ndarray:
-    """Step 6: every pixel of the station's image rectangle, near the station cloud, fine voxels."""
-    from scipy.spatial import cKDTree
+    """Step 6: every pixel of the station's image rectangle, near the station cloud, fine voxels.
 
+    "Near" is an occupancy grid of the station cloud (cells of 1.5 voxels, dilated by one cell),
+    which keeps the floor and background inside the rectangle out."""
     X_OW = np.linalg.inv(X_WO)
     p_O = transform_points(X_OW, station_W)
     p_O = p_O[p_O[:, 2] > 1e-3]
@@ -302,12 +306,33 @@ def tracking_cloud(
     )
     if len(points) == 0:
         return station_W
-    reach = 1.5 * config.voxel_size_m
-    lo, hi = station_W.min(axis=0) - reach, station_W.max(axis=0) + reach
-    points = points[np.all((points >= lo) & (points <= hi), axis=1)]
-    dist, _ = cKDTree(station_W).query(points, k=1, distance_upper_bound=reach)
-    points = points[np.isfinite(dist)]
+    cell = 1.5 * config.voxel_size_m
+    lo = station_W.min(axis=0) - 2 * cell
+    shape = np.floor((station_W.max(axis=0) + 2 * cell - lo) / cell).astype(int) + 1
+    occupied = np.zeros(shape, dtype=bool)
+    idx = np.floor((station_W - lo) / cell).astype(int)
+    occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    near = _dilate(occupied)
+    idx = np.floor((points - lo) / cell).astype(int)
+    inside = np.all((idx >= 0) & (idx < shape), axis=1)
+    points, idx = points[inside], idx[inside]
+    points = points[near[idx[:, 0], idx[:, 1], idx[:, 2]]]
     return voxel_downsample(points, config.tracking_voxel_size_m)
+
+
+def _dilate(grid: np.ndarray) -> np.ndarray:
+    """Binary dilation by one cell in each axis direction, diagonals included (3x3x3)."""
+    out = grid.copy()
+    for axis in range(3):
+        shifted = out.copy()
+        index = [slice(None)] * 3
+        index_src = [slice(None)] * 3
+        index[axis], index_src[axis] = slice(1, None), slice(None, -1)
+        shifted[tuple(index)] |= out[tuple(index_src)]
+        index[axis], index_src[axis] = slice(None, -1), slice(1, None)
+        shifted[tuple(index)] |= out[tuple(index_src)]
+        out = shifted
+    return out
 
 
 def preprocess_depth(

@@ -10,7 +10,9 @@ Loss detection: an update is *bad* when the station cloud is invalid, GICP's fit
 robot since the last good update (``max_speed_m_s``, ``max_yaw_rate_deg_s``). After
 ``max_bad_updates`` bad updates in a row the estimate turns invalid with ``lost = True`` (a
 re-initialisation request the initializer answers). Until then the last good estimate is kept
-(valid, ageing).
+(valid, ageing). Good estimates are low-pass filtered in the map frame (the station is fixed
+there): :func:`blend_poses` with weight 1 - exp(-dt / smoothing_time_constant_s), starting from
+the first GICP result after an initialisation.
 
 :func:`add_station_pose_estimator` wires preprocessor -> initializer <-> tracker into a builder.
 """
@@ -43,6 +45,29 @@ class TrackerState:
     last_good_s: float = -math.inf
     # GICP wall-clock time of the last update [s].
     last_runtime_s: float = math.nan
+    # Whether the estimate already holds a GICP result (the filter starts from the first one,
+    # not from the coarser GO-ICP pose).
+    filtering: bool = False
+
+
+def blend_poses(X_a: np.ndarray, X_b: np.ndarray, alpha: float) -> np.ndarray:
+    """Pose a fraction ``alpha`` of the way from X_a to X_b (lerp of position, slerp of
+    rotation); alpha = 1 gives X_b."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    alpha = float(min(1.0, max(0.0, alpha)))
+    out = np.eye(4)
+    out[:3, 3] = (1.0 - alpha) * X_a[:3, 3] + alpha * X_b[:3, 3]
+    rotations = Rotation.from_matrix(np.stack([X_a[:3, :3], X_b[:3, :3]]))
+    out[:3, :3] = Slerp([0.0, 1.0], rotations)([alpha]).as_matrix()[0]
+    return out
+
+
+def smoothing_weight(dt: float, time_constant_s: float) -> float:
+    """Weight of a new estimate in the tracker's low-pass filter (1 when filtering is off)."""
+    if time_constant_s <= 0.0 or not math.isfinite(dt):
+        return 1.0
+    return 1.0 - math.exp(-max(dt, 0.0) / time_constant_s)
 
 
 def plausible_motion(
@@ -106,6 +131,7 @@ class GicpTracker(LeafSystem):
         if initial.valid and initial.initialization_id > old.adopted_id:
             new.estimate = dataclasses.replace(initial, lost=False, note="adopted GO-ICP pose")
             new.adopted_id = initial.initialization_id
+            new.filtering = False
             new.bad_updates = 0
             new.last_good_s = t
         if new.adopted_id == 0:
@@ -142,6 +168,10 @@ class GicpTracker(LeafSystem):
                 note = "implausible jump"
             else:
                 good = True
+                if new.filtering:
+                    alpha = smoothing_weight(t - new.last_good_s, g.smoothing_time_constant_s)
+                    X_WS = blend_poses(X_WS_prev, X_WS, alpha)
+                new.filtering = True
                 new.estimate = dataclasses.replace(
                     new.estimate,
                     X_WS=RigidTransform(X_WS),
