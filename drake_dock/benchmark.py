@@ -90,6 +90,8 @@ def bench_all(scenario, repeats: int = 30, progress=None) -> dict:
     stages.update(bench_render(scenario, repeats))
     say("timing noise ...")
     stages["noise"] = bench_noise(scenario, repeats)
+    say("timing preprocess, goicp, gicp ...")
+    stages.update(bench_perception_stages(scenario, repeats))
     for name, function in _optional_stage_benchmarks():
         say(f"timing {name} ...")
         stages[name] = function(scenario, repeats)
@@ -107,6 +109,33 @@ def bench_all(scenario, repeats: int = 30, progress=None) -> dict:
     }
 
 
+def bench_perception_stages(scenario, repeats: int) -> dict[str, StageTiming]:
+    """preprocess, goicp (full SO(3) and planar prior) and gicp, on noisy renders at 2.1 m."""
+    from drake_dock.commands.evaluate_pose import perception_stage_timings
+
+    times = perception_stage_timings(scenario, max(3, min(repeats, 10)))
+    return {
+        name: StageTiming([1000.0 * t for t in values])
+        for name, values in times.items()
+        if not name.endswith("_failures")
+    }
+
+
+def bench_blobs(scenario, repeats: int) -> StageTiming:
+    """ms per full-frame fiducial detection on a noisy render at 1.5 m."""
+    from drake_dock.perception.blobs import detect_fiducials
+    from drake_dock.rendering import render_frame
+    from drake_dock.sensor_noise import add_color_noise
+
+    frame = render_frame(scenario, (1.5, 0.1, 0.05))
+    rng = np.random.default_rng(0)
+    images = [add_color_noise(frame.color, scenario.noise, rng) for _ in range(4)]
+    K = scenario.camera.intrinsics()
+    return time_calls(lambda i: detect_fiducials(images[i % 4], K, scenario.blobs), repeats)
+
+
 def _optional_stage_benchmarks():
-    """Stage benchmarks of the perception and control packages, where they exist."""
-    return []
+    """Stage benchmarks of the perception and control packages: (name, function) pairs."""
+    from drake_dock.control.bench import STAGE_BENCHMARKS
+
+    return [("blobs", bench_blobs), *STAGE_BENCHMARKS]
