@@ -123,6 +123,9 @@ class PosePipeline:
         self.model = station_registration_cloud(self.config.model_spacing_m)[0]
         g = self.config.goicp
         self.dt = cached_distance_transform(self.model, g.dt_grid_size, g.dt_extent_factor)
+        from drake_dock.perception.goicp import warm_up
+
+        warm_up()
         self.gicp_model = station_gicp_model(
             self.config.gicp.model_spacing_m, self.config.gicp.covariance_neighbours
         )

@@ -232,6 +232,27 @@ def _seed_rotations(centre, half, depth: int, ball_limit: float) -> np.ndarray:
     return np.ascontiguousarray(centres)
 
 
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile the numba kernels (or load them from numba's cache) on a tiny problem, so that
+    the first real registration's time limit is not spent compiling (~10 s on a fresh clone)."""
+    global _WARM
+    if _WARM:
+        return
+    rng = np.random.default_rng(0)
+    model = rng.uniform(-0.1, 0.1, (60, 3))
+    dt = DistanceTransform(
+        values=np.zeros((8, 8, 8), dtype=np.float32),
+        origin=np.full(3, -0.2),
+        spacing=0.05,
+        key="warm-up",
+    )
+    register(model[:20], model, GoIcpConfig(time_limit_s=60.0), distance_transform=dt)
+    _WARM = True
+
+
 def register(
     data: np.ndarray,
     model: np.ndarray,

@@ -28,6 +28,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from drake_dock.config.perception import PerceptionConfig
+from drake_dock.perception import goicp
 from drake_dock.perception.distance_transform import cached_distance_transform
 from drake_dock.perception.gicp import GicpModel, alignment_quality
 from drake_dock.perception.pose_estimate import StationPoseEstimate
@@ -56,6 +57,7 @@ class GoIcpInitializer(LeafSystem):
         g = self._config.goicp
         # Built (or loaded from the disk cache) once, here, not in the first update.
         self._dt = cached_distance_transform(self._model, g.dt_grid_size, g.dt_extent_factor)
+        goicp.warm_up()
         self._cloud = self.DeclareAbstractInputPort(
             "station_cloud", AbstractValue.Make(StationCloud())
         )
