@@ -46,8 +46,9 @@ def test_preprocessor_ports(noisy_depth):
     cloud = system.GetOutputPort("station_cloud").Eval(context)
     assert cloud.valid and cloud.timestamp_s == 2.0
     assert len(cloud.points) == len(cloud.points_W) > 200
-    np.testing.assert_allclose(cloud.camera_position_W[:2], [1.9 - 0.1 * math.cos(POSE[2]),
-                                                             0.25 - 0.1 * math.sin(POSE[2])])
+    np.testing.assert_allclose(
+        cloud.camera_position_W[:2], [1.9 - 0.1 * math.cos(POSE[2]), 0.25 - 0.1 * math.sin(POSE[2])]
+    )
     # A broken frame: invalid, no exception.
     system.GetInputPort("depth_image").FixValue(
         context, _image(np.full(noisy_depth.shape, np.nan, np.float32))
