@@ -8,7 +8,8 @@ On VTK renders (drake_dock.rendering.render_frame) from the second Table 6.1 pos
 * ``preprocess``: one 640x480 depth frame -> station cloud (and the tracking cloud);
 * ``goicp`` / ``goicp_planar``: GO-ICP on that cloud, full SO(3) / planar prior (the distance
   transform is loaded from its cache, not timed);
-* ``gicp`` / ``gicp_open3d``: one tracking update from a 1 cm offset, small_gicp / Open3D.
+* ``gicp`` / ``gicp_open3d``: one update of a tracking sequence (each from the last estimate,
+  the first 1 cm off), small_gicp / Open3D.
 
 Times are wall-clock on whatever else the machine runs; the JSON keeps every sample.
 """
@@ -44,7 +45,9 @@ def main() -> int:
         print(f"{name:14s} median {s['median_ms']:8.1f} ms   p95 {s['p95_ms']:8.1f} ms  n={s['n']}")
     for name, flags in failures.items():
         summary[name] = {"count": int(sum(flags)), "n": len(flags)}
-        print(f"{name}: {int(sum(flags))} of {len(flags)} more than 5 cm / 5 deg off")
+        print(
+            f"{name}: {int(sum(flags))} of {len(flags)} more than 10 cm / 15 deg off (wrong basin)"
+        )
     with open(args.out, "w") as f:
         json.dump(summary, f, indent=2)
     print(f"wrote {args.out}")

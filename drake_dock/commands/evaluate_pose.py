@@ -326,10 +326,12 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
     """Wall-clock seconds of each perception stage on the default view (for benchmarks).
 
     Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame), ``goicp`` (full
-    SO(3)), ``goicp_planar``, ``gicp`` (one tracking update, small_gicp) and ``gicp_open3d``.
+    SO(3)), ``goicp_planar``, ``gicp`` (one update of a tracking sequence, small_gicp) and
+    ``gicp_open3d``.
     GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a 1 m translation, so
     that the identity (where its first ICP starts) is no hint; ``goicp_failures`` counts results
-    more than 5 cm / 5 deg from the truth (before verification, which would retry them).
+    in a wrong basin, more than 10 cm / 15 deg from the truth (before verification, which
+    rejects flips and retries); a few degrees off is normal, GICP refines it.
     """
     from drake_dock.perception import goicp
     from drake_dock.perception.gicp import refine
@@ -369,14 +371,22 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
             result = goicp.register(data, pipeline.model, params, distance_transform=pipeline.dt)
             times[key].append(result.runtime_s)
             position, angle = pose_errors(np.linalg.inv(result.transform), X_AW @ X_WS)
-            times[f"{key}_failures"].append(float(position > 0.05 or angle > 5.0))
-    for i, cloud in enumerate(clouds):
+            times[f"{key}_failures"].append(float(position > 0.10 or angle > 15.0))
+    from drake_dock.perception.gicp import station_gicp_model
+
+    for key, backend in (("gicp", "small_gicp"), ("gicp_open3d", "open3d")):
+        # A tracking sequence: each update starts from the last estimate (the first 1 cm off),
+        # on a fresh noisy frame, as GicpTracker runs it.
+        model = station_gicp_model(
+            pipeline.config.gicp.model_spacing_m, pipeline.config.gicp.covariance_neighbours
+        )
+        config = dataclasses.replace(pipeline.config.gicp, backend=backend)
         X = X_SW.copy()
-        X[:3, 3] += np.random.default_rng(i).normal(0, 0.01, 3)  # a tracking step's offset
-        for key, backend in (("gicp", "small_gicp"), ("gicp_open3d", "open3d")):
-            config = dataclasses.replace(pipeline.config.gicp, backend=backend)
-            result = refine(
-                cloud.tracking_points_W, pipeline.gicp_model, X, config, view=(X_WO, pipeline.K)
-            )
+        X[:3, 3] += np.array([0.01, -0.005, 0.005])
+        refine(clouds[0].tracking_points_W, model, X, config, view=(X_WO, pipeline.K))
+        for cloud in clouds:
+            result = refine(cloud.tracking_points_W, model, X, config, view=(X_WO, pipeline.K))
+            if np.all(np.isfinite(result.X_SW)):
+                X = result.X_SW
             times[key].append(result.runtime_s)
     return times
