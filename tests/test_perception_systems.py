@@ -126,3 +126,21 @@ def test_loss_requests_reinitialisation(noisy_depth):
     assert again.valid and not again.lost and again.initialization_id == 2
     position, angle = _errors(again)
     assert position < 0.01 and angle < 0.5
+
+
+def test_bad_perception_config_fails_at_construction():
+    import dataclasses
+
+    from drake_dock.config.perception import PerceptionConfig, perception_config_problems
+    from drake_dock.perception.gicp import station_gicp_model
+    from drake_dock.systems.gicp_tracker import GicpTracker
+
+    config = PerceptionConfig()
+    assert perception_config_problems(config) == []
+    config.gicp = dataclasses.replace(config.gicp, backend="nope")
+    config.goicp = dataclasses.replace(config.goicp, trim_fraction=1.5)
+    problems = perception_config_problems(config)
+    assert any("gicp.backend" in p for p in problems)
+    assert any("trim_fraction" in p for p in problems)
+    with pytest.raises(ValueError, match="gicp.backend"):
+        GicpTracker(station_gicp_model(0.02), Scenario().camera.intrinsics(), config)

@@ -172,3 +172,27 @@ class PerceptionConfig:
     goicp: GoIcpConfig = field(default_factory=GoIcpConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
     gicp: GicpConfig = field(default_factory=GicpConfig)
+
+
+def perception_config_problems(config: PerceptionConfig) -> list[str]:
+    """Values the type system cannot check, as 'key: why' strings (empty when all is well)."""
+    problems = []
+    if config.gicp.backend not in ("small_gicp", "open3d"):
+        problems.append(f"gicp.backend: {config.gicp.backend!r} is not small_gicp or open3d")
+    if config.goicp.explore_order not in ("lower_bound", "centre_error"):
+        problems.append(
+            f"goicp.explore_order: {config.goicp.explore_order!r} is not lower_bound or "
+            "centre_error"
+        )
+    if not 0.0 <= config.goicp.trim_fraction < 1.0:
+        problems.append(f"goicp.trim_fraction: must be in [0, 1), got {config.goicp.trim_fraction}")
+    for key in ("tracking_period_s", "initializer_period_s", "voxel_size_m", "model_spacing_m"):
+        if getattr(config, key) <= 0:
+            problems.append(f"{key}: must be > 0, got {getattr(config, key)}")
+    if config.preprocess.pixel_stride < 1:
+        problems.append(
+            f"preprocess.pixel_stride: must be >= 1, got {config.preprocess.pixel_stride}"
+        )
+    if config.goicp.dt_grid_size < 8:
+        problems.append(f"goicp.dt_grid_size: must be >= 8, got {config.goicp.dt_grid_size}")
+    return problems

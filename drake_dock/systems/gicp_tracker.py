@@ -27,7 +27,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from drake_dock.config.perception import PerceptionConfig
+from drake_dock.config.perception import PerceptionConfig, perception_config_problems
 from drake_dock.perception.gicp import GicpModel, refine
 from drake_dock.perception.pose_estimate import StationPoseEstimate
 from drake_dock.perception.preprocess import StationCloud
@@ -102,6 +102,7 @@ class GicpTracker(LeafSystem):
     def __init__(self, model: GicpModel, K: np.ndarray, config: PerceptionConfig | None = None):
         super().__init__()
         self._config = config or PerceptionConfig()
+        _check(self._config)
         self._model = model
         self._K = np.asarray(K, dtype=float).copy()
         self._cloud = self.DeclareAbstractInputPort(
@@ -249,3 +250,9 @@ def add_station_pose_estimator(
     estimate = tracker.GetOutputPort("station_pose_estimate")
     builder.Connect(estimate, initializer.GetInputPort("tracking_status"))
     return estimate, cloud, initializer
+
+
+def _check(config: PerceptionConfig) -> None:
+    problems = perception_config_problems(config)
+    if problems:
+        raise ValueError("perception config: " + "; ".join(problems))

@@ -27,7 +27,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from drake_dock.config.perception import PerceptionConfig
+from drake_dock.config.perception import PerceptionConfig, perception_config_problems
 from drake_dock.perception import goicp
 from drake_dock.perception.distance_transform import cached_distance_transform
 from drake_dock.perception.gicp import GicpModel, alignment_quality
@@ -52,6 +52,7 @@ class GoIcpInitializer(LeafSystem):
     def __init__(self, model_points_S: np.ndarray, config: PerceptionConfig | None = None):
         super().__init__()
         self._config = config or PerceptionConfig()
+        _check(self._config)
         self._model = np.asarray(model_points_S, dtype=float).reshape(-1, 3)
         self._quality_model = GicpModel(self._model)
         g = self._config.goicp
@@ -136,3 +137,9 @@ class GoIcpInitializer(LeafSystem):
         estimate = context.get_abstract_state(self._state).get_value()
         value = estimate.goicp_runtime_s
         return None if value is None or math.isnan(value) else float(value)
+
+
+def _check(config: PerceptionConfig) -> None:
+    problems = perception_config_problems(config)
+    if problems:
+        raise ValueError("perception config: " + "; ".join(problems))
