@@ -24,7 +24,7 @@ class PreprocessConfig:
     # plane must hold at least this many points to be removed.
     plane_distance_m: float = 0.012
     plane_ransac_iterations: int = 100
-    max_planes: int = 4
+    max_planes: int = 6  # 4 was too few: a noisy far wall can take 3 planes (seen at 3.3 m)
     plane_min_points: int = 200
     # Orientation constraint: a floor plane's normal is within this angle of +z; a wall's normal is
     # within this angle of horizontal [deg]. Planes of other orientations are kept (not removed).
