@@ -31,6 +31,8 @@ class PreprocessConfig:
     plane_angle_tolerance_deg: float = 10.0
     # Points lower than this above the floor plane are removed with it (floor clutter, noise) [m].
     floor_clearance_m: float = 0.015
+    # Points closer than this to a removed wall go with it (posters, skirting, noise) [m].
+    wall_clearance_m: float = 0.04
     # Region of interest in the map frame: points outside the box are cropped [m]. Empty = no crop.
     roi_min_m: list[float] = field(default_factory=lambda: [-50.0, -50.0, -0.05])
     roi_max_m: list[float] = field(default_factory=lambda: [50.0, 50.0, 1.2])
@@ -39,10 +41,14 @@ class PreprocessConfig:
     # Statistical outlier removal: neighbours considered and the std-ratio threshold.
     outlier_neighbours: int = 16
     outlier_std_ratio: float = 2.0
-    # Keep the largest Euclidean cluster (DBSCAN, eps [m]; 0 disables the step) and the clusters
-    # whose centroid lies within cluster_merge_radius_m of its centroid [m].
+    # Keep the largest station-sized Euclidean cluster (DBSCAN, eps [m]; 0 disables the step) and
+    # the clusters whose centroid lies within cluster_merge_radius_m of its centroid [m].
     cluster_eps_m: float = 0.05
     cluster_merge_radius_m: float = 0.45
+    # A cluster is station-sized if at most this tall and this wide across (horizontal diagonal
+    # of its box) [m]: the 0.65 m frame plus margin; wall remnants are longer.
+    station_max_height_m: float = 0.85
+    station_max_width_m: float = 0.6
     # Fewer points than this after filtering -> the cloud is flagged invalid.
     min_points: int = 60
     # Tracking cloud (second pass at full resolution inside the station's image rectangle,
@@ -166,6 +172,11 @@ class PerceptionConfig:
     tracking_period_s: float = 0.1
     # Period at which the initializer checks whether a (re-)initialisation is needed [s].
     initializer_period_s: float = 0.5
+    # Offset of both updates after the multiples of their periods [s]: just after the camera's
+    # frame (SensorNoise samples at multiples of 1/rate), so that the depth image and the robot
+    # state read together are from the same instant, not 1/rate apart (at 0.3 rad/s of yaw a
+    # 33 ms lag moves the station 2 cm sideways at 2 m).
+    update_offset_s: float = 0.001
     # Spacing of the station's model cloud sampled from its CAD boxes [m].
     model_spacing_m: float = 0.01
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)

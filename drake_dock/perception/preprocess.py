@@ -11,8 +11,8 @@ Pipeline (each step a plain function; :func:`preprocess_depth` runs them all):
    large -- the floor anywhere, a wall only if its inliers span more than any side of the station,
    so the station's own faces (vertical planes too) survive; planes of other orientations stop
    the search. Points just above a removed floor go with it;
-5. statistical outlier removal, then the largest Euclidean cluster (the station) and the clusters
-   next to it;
+5. statistical outlier removal, then the largest Euclidean cluster of station size (the station)
+   and the clusters next to it;
 6. a second, full-resolution pass for tracking: only the pixels inside the image rectangle onto
    which the station cloud projects are back-projected (every pixel), cropped to the station's
    box and kept near its points, and down-sampled with a finer voxel (GICP's accuracy needs it;
@@ -215,13 +215,16 @@ def remove_planes(points: np.ndarray, config: PreprocessConfig, seed: int = 0):
                 normal, d = -normal, -d
             # Everything within the clearance above the floor plane (or below it) goes too.
             mask &= rest @ normal + d > config.floor_clearance_m
+        else:
+            # And everything within the clearance of a wall: posters, skirting, noise.
+            mask &= np.abs(rest @ normal + d) > config.wall_clearance_m
         rest = rest[mask]
         removed.append((kind, normal, d))
     return rest, removed
 
 
 def remove_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
-    """Statistical outlier removal, then the largest DBSCAN cluster (Open3D)."""
+    """Statistical outlier removal, then the station's cluster (:func:`station_cluster`)."""
     if len(points) < max(config.outlier_neighbours + 1, 3):
         return points
     cloud = _o3d_cloud(points)
@@ -230,18 +233,36 @@ def remove_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
     )
     points = points[np.asarray(keep, dtype=np.int64)]
     if config.cluster_eps_m > 0 and len(points) >= 3:
-        labels = np.asarray(
-            _o3d_cloud(points).cluster_dbscan(eps=config.cluster_eps_m, min_points=4)
-        )
-        if labels.size and labels.max() >= 0:
-            # The largest cluster is the station; clusters near it are parts of it that the view
-            # separates (the funnel's rim, back posts seen through the frame).
-            count = np.bincount(labels[labels >= 0])
-            centroids = np.array([points[labels == k].mean(axis=0) for k in range(len(count))])
-            near = np.linalg.norm(centroids - centroids[count.argmax()], axis=1)
-            keep_labels = np.flatnonzero(near <= config.cluster_merge_radius_m)
-            points = points[np.isin(labels, keep_labels)]
+        points = station_cluster(points, config)
     return points
+
+
+def station_cluster(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
+    """The station among the DBSCAN clusters: the largest one of station size (at most
+    ``station_max_height_m`` tall and ``station_max_width_m`` across horizontally), with the
+    clusters whose centroid lies within ``cluster_merge_radius_m`` of it (parts of the station
+    the view separates: the guide's cap, back posts seen through the frame). Wall remnants and
+    other long structures fail the size test. Empty when no cluster qualifies."""
+    labels = np.asarray(_o3d_cloud(points).cluster_dbscan(eps=config.cluster_eps_m, min_points=4))
+    if labels.size == 0 or labels.max() < 0:
+        return points[:0]
+    count = np.bincount(labels[labels >= 0])
+    centroids = np.array([points[labels == k].mean(axis=0) for k in range(len(count))])
+    candidates = []
+    for k in np.argsort(-count):
+        cluster = points[labels == k]
+        extent = cluster.max(axis=0) - cluster.min(axis=0)
+        if (
+            extent[2] <= config.station_max_height_m
+            and np.hypot(extent[0], extent[1]) <= config.station_max_width_m
+        ):
+            candidates.append(k)
+            break
+    if not candidates:
+        return points[:0]
+    near = np.linalg.norm(centroids - centroids[candidates[0]], axis=1)
+    merged = points[np.isin(labels, np.flatnonzero(near <= config.cluster_merge_radius_m))]
+    return merged
 
 
 def preprocess_points(

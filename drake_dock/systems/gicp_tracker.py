@@ -113,7 +113,9 @@ class GicpTracker(LeafSystem):
         )
         self._state = self.DeclareAbstractState(AbstractValue.Make(TrackerState()))
         period = self._config.tracking_period_s
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period, self._config.update_offset_s, self._update
+        )
         self.DeclareAbstractOutputPort(
             "station_pose_estimate",
             lambda: AbstractValue.Make(StationPoseEstimate()),

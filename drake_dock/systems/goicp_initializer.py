@@ -67,7 +67,7 @@ class GoIcpInitializer(LeafSystem):
         )
         self._state = self.DeclareAbstractState(AbstractValue.Make(StationPoseEstimate()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(
-            self._config.initializer_period_s, 0.0, self._update
+            self._config.initializer_period_s, self._config.update_offset_s, self._update
         )
         self.DeclareStateOutputPort("initial_pose", self._state)
 
