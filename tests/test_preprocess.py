@@ -103,3 +103,18 @@ def test_a_large_vertical_plane_is_a_wall_but_a_station_face_is_not():
     rest, planes = pp.remove_planes(points, config)
     assert [kind for kind, _, _ in planes] == ["wall"]
     assert len(rest) == len(panel)  # the station's panel, a smaller vertical plane, stays
+
+
+def test_station_cluster_beats_a_larger_wall_remnant():
+    rng = np.random.default_rng(1)
+    station = station_registration_cloud(0.012)[0]
+    station = station[station[:, 0] > 0.0]
+    x, z = np.meshgrid(np.arange(-1.2, -0.3, 0.01), np.arange(0.02, 1.2, 0.01))
+    strip = np.column_stack([x.ravel(), np.full(x.size, 2.5), z.ravel()])
+    assert len(strip) > len(station)
+    points = np.vstack([station, strip]) + rng.normal(0, 0.001, (len(station) + len(strip), 3))
+    kept = pp.station_cluster(points, PreprocessConfig())
+    assert len(kept) > 0.95 * len(station)
+    assert np.all(np.abs(kept[:, 1]) < 0.3)  # nothing of the strip at y = 2.5
+    # Only the strip: no station-sized cluster at all.
+    assert len(pp.station_cluster(strip, PreprocessConfig())) == 0
