@@ -181,7 +181,7 @@ def _split(centre: np.ndarray, half: np.ndarray):
 
 def _polish(data: np.ndarray, model: np.ndarray, T: np.ndarray, params: GoIcpConfig):
     """Trimmed point-to-point ICP in metres from T; returns (T, closest distances)."""
-    tree = _model_tree(model)
+    tree = cKDTree(model)
     R, t = T[:3, :3].copy(), T[:3, 3].copy()
     K = max(3, int(round((1.0 - params.trim_fraction) * len(data))))
     previous = math.inf
@@ -202,22 +202,6 @@ def _polish(data: np.ndarray, model: np.ndarray, T: np.ndarray, params: GoIcpCon
     out[:3, :3], out[:3, 3] = R, t
     dist, _ = tree.query(data @ R.T + t, k=1)
     return out, dist
-
-
-_TREES: dict[int, tuple[np.ndarray, cKDTree]] = {}
-
-
-def _model_tree(model: np.ndarray) -> cKDTree:
-    """KD-tree of a model cloud, memoised by identity of its data."""
-    key = id(model)
-    hit = _TREES.get(key)
-    if hit is not None and hit[0] is model:
-        return hit[1]
-    tree = cKDTree(model)
-    if len(_TREES) > 8:
-        _TREES.clear()
-    _TREES[key] = (model, tree)
-    return tree
 
 
 def _seed_rotations(centre, half, depth: int, ball_limit: float) -> np.ndarray:
