@@ -1,0 +1,109 @@
+"""Campaigns: rows never lost, resume, summary keys; Ray (local) gives the process pool's rows."""
+
+import json
+import math
+
+import pytest
+from pydrake.common.yaml import yaml_dump_typed
+
+from drake_dock.campaign import read_rows, run_campaign, summarise
+from drake_dock.metrics import METRIC_KEYS
+from drake_dock.scenario import load_scenario
+
+# Tiny, short episodes: the point is the bookkeeping, not docking. The over-time fallback of the
+# controller is disabled so that machine load cannot change an episode (see campaign.py).
+TINY = """
+camera: {width: 160, height: 120, fx: 125.0, fy: 125.0, cx: 80.0, cy: 60.0, rate_hz: 10.0}
+perception: {preprocess: {pixel_stride: 1}}
+randomize: {x: [1.5, 2.0], y: [-0.3, 0.3], yaw_deg: [-8.0, 8.0]}
+max_duration_s: 1.0
+control: {max_solve_time_s: 1000000.0}
+"""
+# Wall-clock figures differ between runs by nature.
+TIMING_KEYS = {"goicp_runtime_s", "mpc_solve_ms_median", "mpc_solve_ms_p95", "real_time_factor"}
+
+
+@pytest.fixture(scope="module")
+def tiny_yaml(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scenario") / "tiny.yaml"
+    path.write_text(TINY)
+    return yaml_dump_typed(load_scenario(path))
+
+
+def _comparable(row):
+    return {k: v for k, v in row.items() if k not in TIMING_KEYS and k != "error"}
+
+
+def _assert_rows_equal(a, b):
+    assert len(a) == len(b)
+    for row_a, row_b in zip(a, b):
+        ca, cb = _comparable(row_a), _comparable(row_b)
+        for key in ca:
+            va, vb = ca[key], cb[key]
+            if isinstance(va, float) and isinstance(vb, float):
+                assert math.isclose(va, vb, rel_tol=1e-9, abs_tol=1e-12), key
+            else:
+                assert va == vb, key
+
+
+def test_ray_local_campaign_matches_the_process_pool(tiny_yaml, tmp_path):
+    pytest.importorskip("ray")
+    pool = run_campaign(tiny_yaml, episodes=8, out=tmp_path / "pool", base_seed=11, workers=2)
+    ray_summary = run_campaign(
+        tiny_yaml, episodes=8, out=tmp_path / "ray", base_seed=11, workers=2, ray_address="local"
+    )
+    rows_pool = read_rows(tmp_path / "pool" / "episodes.csv")
+    rows_ray = read_rows(tmp_path / "ray" / "episodes.csv")
+    assert [r["episode"] for r in rows_pool] == list(range(8))
+    assert all(r["error"] is None for r in rows_pool), [r["error"] for r in rows_pool]
+    _assert_rows_equal(rows_pool, rows_ray)
+    # Different seeds draw different starts.
+    assert len({r["start_x"] for r in rows_pool}) == 8
+    for summary in (pool, ray_summary):
+        assert summary["episodes"] == 8
+        assert {"episodes", "success_rate"} <= set(summary)
+        assert set(METRIC_KEYS) - {"success", "abort_reason"} <= set(summary)
+    assert (tmp_path / "pool" / "campaign.png").exists()
+    on_disk = json.loads((tmp_path / "pool" / "summary.json").read_text())
+    assert on_disk["episodes"] == 8
+
+
+def test_campaign_resumes_and_records_crashes(tiny_yaml, tmp_path, monkeypatch):
+    import drake_dock.campaign as campaign
+
+    calls = []
+    real = campaign.run_one_episode
+
+    def flaky(scenario_yaml, episode, base_seed, mode):
+        calls.append(episode)
+        if episode == 1:
+            raise_in_episode = "seed: [not, a, number]"  # a scenario the worker cannot load
+            return real(raise_in_episode, episode, base_seed, mode)
+        row = {key: None for key in campaign.ROW_KEYS}
+        row.update(
+            episode=episode,
+            seed=base_seed + episode,
+            success=True,
+            mode="softmax",
+            docking_duration_s=20.0 + episode,
+        )
+        return row
+
+    monkeypatch.setattr(campaign, "run_one_episode", flaky)
+    out = tmp_path / "c"
+    run_campaign(tiny_yaml, episodes=2, out=out, workers=1)
+    rows = read_rows(out / "episodes.csv")
+    assert [r["episode"] for r in rows] == [0, 1]
+    assert rows[1]["success"] is False and rows[1]["abort_reason"] == "crashed"
+    assert rows[1]["error"]
+    # Resume to 4 episodes: only 2 and 3 run again.
+    calls.clear()
+    summary = run_campaign(tiny_yaml, episodes=4, out=out, workers=1)
+    assert calls == [2, 3]
+    assert summary["episodes"] == 4 and summary["success_rate"] == 0.75
+    assert summary["docking_duration_s"] == 22.0
+
+
+def test_summary_of_no_successes_has_none_medians():
+    summary = summarise([{"success": False, "abort_reason": "timeout", "sse_features_px": None}])
+    assert summary["success_rate"] == 0.0 and summary["sse_features_px"] is None
