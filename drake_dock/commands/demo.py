@@ -9,17 +9,15 @@ HELP = "Run the main job: one simulated docking on diagrams/sim.yaml, with a one
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
 
 
 def run(args: argparse.Namespace) -> int:
+    from drake_dock.commands.dock import dock
     from drake_dock.paths import DIAGRAMS_DIR
     from drake_dock.scenario import load_scenario
 
     scenario = load_scenario(DIAGRAMS_DIR / "sim.yaml")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    from drake_dock.commands.view import view
-
-    for path in view(scenario, out):
-        print(path)
-    return 0
+    print("drake-dock demo: one simulated docking on diagrams/sim.yaml (640x480 camera, noise on)")
+    metrics = dock(scenario, Path(args.out), seed=args.seed)
+    return 0 if metrics["success"] else 1
