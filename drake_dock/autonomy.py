@@ -39,8 +39,12 @@ def add_autonomy(
         from drake_dock.systems.oracle_station_pose import OracleStationPose
 
         st = scenario.station_pose
-        estimator = _add(builder, OracleStationPose(X_WS_from_planar(st.x, st.y, st.yaw_rad)),
-                         "oracle_station_pose", systems)
+        estimator = _add(
+            builder,
+            OracleStationPose(X_WS_from_planar(st.x, st.y, st.yaw_rad)),
+            "oracle_station_pose",
+            systems,
+        )
         pose_port, cloud_port = estimator.get_output_port(), None
     else:
         pose_port, cloud_port, estimator = add_perception(builder, scenario, ports, systems)

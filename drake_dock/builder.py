@@ -125,7 +125,13 @@ def build_diagram(
         from drake_dock.autonomy import add_autonomy
 
         thrust_port = add_autonomy(
-            builder, scenario, ports, systems, loggers, meshcat, log_period_s=log_period_s,
+            builder,
+            scenario,
+            ports,
+            systems,
+            loggers,
+            meshcat,
+            log_period_s=log_period_s,
             oracle_station_pose=oracle_station_pose,
         )
 
@@ -148,7 +154,7 @@ def robot_ports_summary(ports: RobotIoPorts) -> dict[str, str]:
     summary = {}
     for name in ("robot_state", "color_image", "depth_image", "thrust_command"):
         port = getattr(ports, name)
-        summary[name] = str(port.size()) if port.get_data_type().name == "kVectorValued" else (
-            "abstract"
+        summary[name] = (
+            str(port.size()) if port.get_data_type().name == "kVectorValued" else ("abstract")
         )
     return summary

@@ -96,7 +96,7 @@ class SimulationConfig:
     """Simulator settings."""
 
     # Time step of the MultibodyPlant [s]; 0 = continuous (error-controlled integration, which
-    # matches the prediction model (3.13) to < 1 mm over 10 s; a 1 ms discrete plant drifts 0.08 deg).
+    # matches the prediction model (3.13) to < 1 mm over 10 s; a 1 ms discrete plant drifts 0.08°).
     plant_time_step_s: float = 0.0
     # Integrator accuracy of the continuous plant (relative).
     integrator_accuracy: float = 1e-6

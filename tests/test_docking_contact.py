@@ -1,4 +1,4 @@
-"""The docking interface: seat and funnel forces, and the robot stopping at its seat in the plant."""
+"""The docking interface: seat and funnel forces, and the robot stopping at its seat."""
 
 import numpy as np
 import pytest

@@ -54,7 +54,9 @@ def test_plant_and_prediction_model_agree_over_10_s(time_step):
             scenario.simulation.integrator_accuracy
         )
     simulator.AdvanceTo(10.0)
-    x_plant = robot.ports.robot_state.Eval(robot.plant.GetMyContextFromRoot(simulator.get_context()))
+    x_plant = robot.ports.robot_state.Eval(
+        robot.plant.GetMyContextFromRoot(simulator.get_context())
+    )
 
     x0 = [1.0, -0.5, np.deg2rad(20.0), 0.0, 0.0, 0.0]
     x_model = _model_trajectory(x0, SCHEDULE, 10.0, 0.001)

@@ -71,8 +71,16 @@ def test_cli_reports_a_bad_scenario_in_one_line_without_traceback(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("noise: {sigma: 1}\n")
     result = subprocess.run(
-        [sys.executable, "-m", "drake_dock.cli", "view", "--scenario", str(path), "--out",
-         str(tmp_path / "out")],
+        [
+            sys.executable,
+            "-m",
+            "drake_dock.cli",
+            "view",
+            "--scenario",
+            str(path),
+            "--out",
+            str(tmp_path / "out"),
+        ],
         capture_output=True,
         text=True,
         timeout=120,

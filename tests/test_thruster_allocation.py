@@ -1,4 +1,4 @@
-"""ThrusterAllocation through its ports: (3.3)-(3.4), saturation, rotation to the world, bad input."""
+"""ThrusterAllocation through its ports: (3.3)-(3.4), saturation, world rotation, bad input."""
 
 import numpy as np
 import pytest

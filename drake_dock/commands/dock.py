@@ -26,9 +26,7 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     if scenario.io != "sim":
-        raise UserError(
-            f"dock simulates; scenario io is {scenario.io!r} (use drake-dock hardware)"
-        )
+        raise UserError(f"dock simulates; scenario io is {scenario.io!r} (use drake-dock hardware)")
     metrics = dock(
         scenario, Path(args.out), mode=args.mode, seed=args.seed, live_meshcat=args.meshcat
     )

@@ -23,8 +23,14 @@ class OracleStationPose(LeafSystem):
     def __init__(self, X_WS):
         super().__init__()
         self._estimate = StationPoseEstimate(
-            X_WS=X_WS, fitness=1.0, inlier_rmse_m=0.0, converged=True, valid=True,
-            timestamp_s=0.0, source="oracle", goicp_runtime_s=float("nan"),
+            X_WS=X_WS,
+            fitness=1.0,
+            inlier_rmse_m=0.0,
+            converged=True,
+            valid=True,
+            timestamp_s=0.0,
+            source="oracle",
+            goicp_runtime_s=float("nan"),
         )
         self.DeclareAbstractOutputPort(
             "station_pose_estimate", lambda: AbstractValue.Make(self._estimate), self._calc
