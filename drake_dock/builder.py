@@ -67,6 +67,8 @@ class DockingDiagram:
     loggers: dict = field(default_factory=dict)
     # The simulated robot handles (None for hardware).
     robot: object | None = None
+    # The robot side's ports (hardware: HardwareRobotIoPorts, whose .hardware closes the links).
+    ports: RobotIoPorts | None = None
 
 
 def add_robot_side(builder: DiagramBuilder, scenario: Scenario, meshcat: Meshcat | None):
@@ -139,7 +141,7 @@ def build_diagram(
     loggers["thrust"] = _log(builder, thrust_port, 4, log_period_s, "log_thrust")
     diagram = builder.Build()
     diagram.set_name("drake_dock")
-    return DockingDiagram(diagram, scenario, meshcat, systems, loggers, robot)
+    return DockingDiagram(diagram, scenario, meshcat, systems, loggers, robot, ports)
 
 
 def _log(builder, port, size: int, period_s: float, name: str) -> VectorLogSink:
