@@ -212,6 +212,18 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         fail("vehicle.inertia_kg_m2", "expected 3 principal moments")
     if scenario.io not in ("sim", "lcm", "mavlink"):
         fail("io", f"{scenario.io!r} is not sim, lcm or mavlink")
+    from drake_dock.config.perception import perception_config_problems
+
+    problems = perception_config_problems(scenario.perception)
+    if problems:
+        fail(f"perception.{problems[0].split(':')[0]}", problems[0].split(":", 1)[1].strip())
+    control = scenario.control
+    if control.solver not in ("osqp", "clarabel", "snopt", "ipopt"):
+        fail("control.solver", f"{control.solver!r} is not osqp, clarabel, snopt or ipopt")
+    if control.controller not in ("mpvs", "ibvs", "pbvs"):
+        fail("control.controller", f"{control.controller!r} is not mpvs, ibvs or pbvs")
+    if control.horizon_steps < 1 or control.period_s <= 0 or control.horizon_step_s <= 0:
+        fail("control", "horizon_steps, period_s and horizon_step_s must be positive")
 
 
 def _read_yaml(path: Path):

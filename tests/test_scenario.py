@@ -40,6 +40,8 @@ def test_overrides_from_a_yaml_string():
         ("noise: {dropout: 1.5}\n", "noise.dropout"),
         ("station_pose: [1, 2]\n", "station_pose"),
         ("a: [\n", "not valid YAML"),
+        ("perception: {gicp: {backend: pcl}}\n", "perception.gicp.backend"),
+        ("control: {solver: cplex}\n", "control.solver"),
     ],
 )
 def test_bad_files_name_the_key_and_the_file(tmp_path, text, fragment):
