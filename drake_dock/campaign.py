@@ -227,7 +227,8 @@ def plot_campaign(rows: list[dict], out: Path) -> None:
         title=f"Success map ({len(ok)}/{len(rows)}; arrows: camera direction)",
     )
     ax.set_aspect("equal")
-    ax.legend()
+    if ok or bad:
+        ax.legend()
     durations = [r["docking_duration_s"] for r in ok if r.get("docking_duration_s") is not None]
     axes[1].hist(durations, bins=15, color="tab:blue")
     axes[1].set(xlabel="docking duration [s]", ylabel="episodes", title="Docking duration")
