@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_dock.config.control import SupervisorConfig
+from drake_dock.docking_judge import docking_errors
 from drake_dock.free_flyer import wrap_angle
-from drake_dock.station_geometry import DOCKED_OFFSET_M, docked_robot_pose_W
+from drake_dock.station_geometry import docked_robot_pose_W
 
 
 class Phase(enum.IntEnum):
@@ -71,13 +72,13 @@ def pose_in_station(x6, station_xy_yaw) -> np.ndarray:
 
 
 def cones_mated(x6, station_xy_yaw, cfg: SupervisorConfig) -> bool:
-    """Docking-cone criteria of DESIGN.md on a pose relative to a station pose."""
-    p = pose_in_station(x6, station_xy_yaw)
-    gap = p[0] - DOCKED_OFFSET_M
+    """Docking-cone criteria of DESIGN.md on a pose relative to a station pose (the geometry of
+    :func:`drake_dock.docking_judge.docking_errors`, with the supervisor's tolerances)."""
+    e = docking_errors(x6, station_xy_yaw)
     return bool(
-        abs(p[1]) <= cfg.docked_lateral_m
-        and abs(np.degrees(p[2])) <= cfg.docked_yaw_deg
-        and abs(gap) <= cfg.docked_gap_m
+        abs(e.lateral_m) <= cfg.docked_lateral_m
+        and abs(e.yaw_deg) <= cfg.docked_yaw_deg
+        and abs(e.gap_m) <= cfg.docked_gap_m
         and np.hypot(x6[3], x6[4]) <= cfg.docked_speed_m_s
     )
 
