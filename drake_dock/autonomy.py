@@ -4,8 +4,9 @@ function serves the simulated and the hardware robot side."""
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
+from pydrake.systems.primitives import ConstantVectorSource
 
+from drake_dock.builder import add_vector_log
 from drake_dock.io_ports import RobotIoPorts
 from drake_dock.scenario import Scenario
 
@@ -101,9 +102,9 @@ def add_autonomy(
         ("features_valid", blobs.GetOutputPort("valid")),
         ("pose_estimate", pose_vector.GetOutputPort("pose")),
     ):
-        loggers[name] = _log(builder, port, log_period_s, f"log_{name}")
+        loggers[name] = add_vector_log(builder, port, log_period_s, f"log_{name}")
     # One sample per control update: the solve time of that update.
-    loggers["solve_ms"] = _log(
+    loggers["solve_ms"] = add_vector_log(
         builder, controller.GetOutputPort("solve_time_ms"), control.period_s, "log_solve_ms"
     )
 
@@ -146,10 +147,3 @@ def _add(builder, system, name: str, systems: dict):
     system.set_name(name)
     systems[name] = system
     return system
-
-
-def _log(builder, port, period_s: float, name: str) -> VectorLogSink:
-    sink = builder.AddSystem(VectorLogSink(port.size(), period_s))
-    sink.set_name(name)
-    builder.Connect(port, sink.get_input_port())
-    return sink

@@ -137,26 +137,18 @@ def build_diagram(
             oracle_station_pose=oracle_station_pose,
         )
 
-    loggers["robot_state"] = _log(builder, ports.robot_state, 6, log_period_s, "log_robot_state")
-    loggers["thrust"] = _log(builder, thrust_port, 4, log_period_s, "log_thrust")
+    loggers["robot_state"] = add_vector_log(
+        builder, ports.robot_state, log_period_s, "log_robot_state"
+    )
+    loggers["thrust"] = add_vector_log(builder, thrust_port, log_period_s, "log_thrust")
     diagram = builder.Build()
     diagram.set_name("drake_dock")
     return DockingDiagram(diagram, scenario, meshcat, systems, loggers, robot, ports)
 
 
-def _log(builder, port, size: int, period_s: float, name: str) -> VectorLogSink:
-    sink = builder.AddSystem(VectorLogSink(size, period_s))
+def add_vector_log(builder, port, period_s: float, name: str) -> VectorLogSink:
+    """A VectorLogSink named ``name`` sampling the vector output ``port`` every ``period_s``."""
+    sink = builder.AddSystem(VectorLogSink(port.size(), period_s))
     sink.set_name(name)
     builder.Connect(port, sink.get_input_port())
     return sink
-
-
-def robot_ports_summary(ports: RobotIoPorts) -> dict[str, str]:
-    """Names and sizes of the robot-side ports (vector size or abstract), for the I/O tests."""
-    summary = {}
-    for name in ("robot_state", "color_image", "depth_image", "thrust_command"):
-        port = getattr(ports, name)
-        summary[name] = (
-            str(port.size()) if port.get_data_type().name == "kVectorValued" else ("abstract")
-        )
-    return summary

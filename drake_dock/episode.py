@@ -23,8 +23,6 @@ class EpisodeResult:
     metrics: dict
     log: EpisodeLog
     initial_pose: PlanarPose
-    # Starts redrawn because the station was out of view.
-    redraws: int
 
 
 def station_in_view(scenario: Scenario, pose: PlanarPose) -> bool:
@@ -168,7 +166,7 @@ def run_episode(
             )
         if meshcat is not None:
             write_replay_html(meshcat, out / "replay.html")
-    return EpisodeResult(metrics, log, scenario.robot_initial_pose, 0)
+    return EpisodeResult(metrics, log, scenario.robot_initial_pose)
 
 
 def _advance(simulator, t_end: float, progress: bool) -> None:

@@ -10,7 +10,6 @@ the thesis, which measured detected features.
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.math import RigidTransform
 
 from drake_dock.docking_judge import docking_errors
 from drake_dock.geometry import X_WS_from_planar
@@ -99,7 +98,6 @@ def compute_metrics(
     goicp_runtime_s: float | None,
     real_time_factor: float | None,
     phase_codes: dict[str, int],
-    pose_error_at: RigidTransform | None = None,
 ) -> dict:
     """The contract's metrics.json dictionary (plus a few extra diagnostics)."""
     success = docked_time_s is not None

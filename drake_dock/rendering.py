@@ -46,13 +46,16 @@ class RgbdRenderer:
         self._K = scenario.camera.intrinsics()
 
     def render(self, x: float, y: float, yaw: float) -> RenderedFrame:
-        from drake_dock.sim_io import X_WO_of, set_robot_pose
+        from drake_dock.perception.features import X_WO_from_robot_pose
+        from drake_dock.sim_io import set_robot_pose
 
         set_robot_pose(self._robot, self._plant_context, x, y, yaw)
         sensor = self._robot.sensor
         color = sensor.color_image_output_port().Eval(self._sensor_context).data[..., :3].copy()
         depth = sensor.depth_image_32F_output_port().Eval(self._sensor_context).data[..., 0].copy()
-        return RenderedFrame(color=color, depth=depth, X_WO=X_WO_of(x, y, yaw), K=self._K.copy())
+        return RenderedFrame(
+            color=color, depth=depth, X_WO=X_WO_from_robot_pose((x, y, yaw)), K=self._K.copy()
+        )
 
 
 @lru_cache(maxsize=4)

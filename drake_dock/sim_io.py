@@ -11,7 +11,6 @@ from pydrake.geometry import (
     Rgba,
     SceneGraph,
 )
-from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -199,10 +198,3 @@ def set_robot_pose(
     robot.planar_joint.set_rotation(plant_context, yaw)
     robot.planar_joint.set_translational_velocity(plant_context, list(velocity[:2]))
     robot.planar_joint.set_angular_velocity(plant_context, velocity[2])
-
-
-def X_WO_of(x: float, y: float, yaw: float) -> RigidTransform:
-    """Pose of the optical frame in the map for a robot at (x, y, yaw)."""
-    from drake_dock.geometry import X_WB_from_planar
-
-    return X_WB_from_planar(x, y, yaw) @ X_BO()
