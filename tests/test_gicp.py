@@ -89,11 +89,13 @@ def test_visible_model_culls_back_faces_and_occluded_points(model, view):
 
 
 def test_open3d_backend_runs(model, view):
-    cloud, _, _ = view
+    cloud, X_WO, K = view
     X_init = np.eye(4)
     X_init[1, 3] = 0.01
-    config = GicpConfig(backend="open3d", visibility_rounds=1)
-    result = refine(cloud.tracking_points_W, model, X_init, config)
+    # Open3D's GICP diverges (> 100 deg) on the 1000-point coarse subsample of this clean cloud
+    # from 1 cm off, where small_gicp lands within 1 cm: give it the full 2000.
+    config = GicpConfig(backend="open3d", coarse_data_points=0)
+    result = refine(cloud.tracking_points_W, model, X_init, config, view=(X_WO, K))
     position, angle = _errors(result.X_SW)
     assert position < 0.02 and angle < 1.0
 

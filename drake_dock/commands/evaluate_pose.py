@@ -143,7 +143,8 @@ class PosePipeline:
             cloud.points_W, cloud.X_WO, self.model, goicp, self.config.verification, self.dt
         )
 
-    def refine(self, cloud, X_WS):
+    def refine(self, cloud, X_WS, tracking=False):
+        """GICP from X_WS; ``tracking``: X_WS is the previous GICP result (gicp.refine)."""
         from drake_dock.perception.gicp import refine
 
         result = refine(
@@ -152,6 +153,7 @@ class PosePipeline:
             np.linalg.inv(X_WS),
             self.config.gicp,
             view=(cloud.X_WO, self.K),
+            tracking=tracking,
         )
         return np.linalg.inv(result.X_SW), result
 
@@ -194,16 +196,17 @@ def evaluate_pose(scenario, trials: int = 5, progress: bool = False):
                 p, a = pose_errors(init.X_WS, X_WS_true)
                 record["goicp_position_error_m"], record["goicp_attitude_error_deg"] = p, a
                 X_WS = init.X_WS
-                start = time.perf_counter()
+                gicp_times = []
                 tau = pipeline.config.gicp.smoothing_time_constant_s
                 for k in range(GICP_UPDATES):
                     noisy = add_depth_noise(frame.depth, scenario.noise, rng)
                     update = pipeline.preprocess(noisy, X_WO)
                     if update.valid:
-                        X_new, _ = pipeline.refine(update, X_WS)
+                        X_new, result = pipeline.refine(update, X_WS, tracking=k > 0)
+                        gicp_times.append(result.runtime_s)
                         alpha = 1.0 if k == 0 else smoothing_weight(TRACKING_PERIOD_S, tau)
                         X_WS = blend_poses(X_WS, X_new, alpha)
-                record["gicp_time_s"] = (time.perf_counter() - start) / GICP_UPDATES
+                record["gicp_time_s"] = float(np.mean(gicp_times)) if gicp_times else math.nan
                 p, a = pose_errors(X_WS, X_WS_true)
                 record["gicp_position_error_m"], record["gicp_attitude_error_deg"] = p, a
             record["success"] = bool(
@@ -375,7 +378,7 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
     from drake_dock.perception.gicp import station_gicp_model
 
     for key, backend in (("gicp", "small_gicp"), ("gicp_open3d", "open3d")):
-        # A tracking sequence: each update starts from the last estimate (the first 1 cm off),
+        # A tracking sequence: each update starts from the last estimate (the warm-up 1 cm off),
         # on a fresh noisy frame, as GicpTracker runs it.
         model = station_gicp_model(
             pipeline.config.gicp.model_spacing_m, pipeline.config.gicp.covariance_neighbours
@@ -383,9 +386,11 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
         config = dataclasses.replace(pipeline.config.gicp, backend=backend)
         X = X_SW.copy()
         X[:3, 3] += np.array([0.01, -0.005, 0.005])
-        refine(clouds[0].tracking_points_W, model, X, config, view=(X_WO, pipeline.K))
+        X = refine(clouds[0].tracking_points_W, model, X, config, view=(X_WO, pipeline.K)).X_SW
         for cloud in clouds:
-            result = refine(cloud.tracking_points_W, model, X, config, view=(X_WO, pipeline.K))
+            result = refine(
+                cloud.tracking_points_W, model, X, config, view=(X_WO, pipeline.K), tracking=True
+            )
             if np.all(np.isfinite(result.X_SW)):
                 X = result.X_SW
             times[key].append(result.runtime_s)

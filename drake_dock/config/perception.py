@@ -126,10 +126,10 @@ class GicpConfig:
     # small_gicp (default, faster and more accurate here) or open3d.
     backend: str = "small_gicp"
     # Correspondence distance [m] of the first rounds and of the last, and the iteration limit of
-    # one round.
+    # the last round.
     max_correspondence_distance_m: float = 0.08
     fine_correspondence_distance_m: float = 0.02
-    max_iterations: int = 60
+    max_iterations: int = 20
     # Neighbours for the per-point covariances (2.29).
     covariance_neighbours: int = 10
     # A point is an inlier if closer than this to the model after refinement [m]; fitness is the
@@ -147,18 +147,47 @@ class GicpConfig:
     smoothing_time_constant_s: float = 0.3
     # Consecutive bad updates before the tracker reports loss and asks for re-initialisation.
     max_bad_updates: int = 3
-    # Rounds of (visible model from the current estimate, GICP) per refinement when the camera
-    # pose is known (gicp.py explains why); spacing of the model cloud for tracking [m].
-    visibility_rounds: int = 2
-    # Make the last round point-to-plane ICP (small_gicp): GICP's wider basin first, then the
-    # plane fit's accuracy (0.05 deg instead of 0.3 deg on the noise-free station at 2 m).
+    # Rounds of a refinement when the camera pose is known (gicp.py explains why): this many
+    # coarse GICP rounds (correspondences up to max_correspondence_distance_m, loose convergence),
+    # each against the model visible from the estimate so far, then the fine round (fine
+    # correspondence distance, tight convergence), point-to-plane ICP if final_point_to_plane:
+    # GICP's wider basin first, then the plane fit's accuracy (0.05 deg instead of 0.3 deg on the
+    # noise-free station at 2 m); with outlier trimming the fine round runs once more on the
+    # trimmed data. Tracking updates (from the last GICP result, not from GO-ICP) run
+    # tracking_coarse_rounds coarse rounds instead.
+    coarse_rounds: int = 1
+    tracking_coarse_rounds: int = 0
     final_point_to_plane: bool = True
-    # Before the last round, drop data points farther from the visible model than this factor
-    # times the median distance (0: keep all).
+    # Convergence of the coarse and the fine rounds: the update's rotation [deg] and
+    # translation [m] below these stop a round.
+    coarse_rotation_epsilon_deg: float = 0.2
+    coarse_translation_epsilon_m: float = 1e-3
+    # Iteration limit of a coarse round (the fine round's is max_iterations): it only has to land
+    # within the fine round's basin (fine_correspondence_distance_m).
+    coarse_max_iterations: int = 15
+    fine_rotation_epsilon_deg: float = 0.005
+    fine_translation_epsilon_m: float = 1e-5
+    # The visible model is rebuilt once the camera's position in the station frame moved by this
+    # fraction of its distance since it was last built (0.02: a 1.1 deg change of viewpoint; a
+    # model seen from 2 deg off, as GO-ICP's estimate leaves it, doubles the attitude error).
+    visible_reuse_distance_fraction: float = 0.02
+    # ... and always before the fine round when the coarse round corrected the estimate's view
+    # by more than this fraction (after a GO-ICP start; tracking corrections are ~0.1 %).
+    visible_rebuild_correction_fraction: float = 0.005
+    # Threads of the registration and of the closest-point queries.
+    num_threads: int = 2
+    # Before the trimmed fine round, drop data points farther from the visible model than this
+    # factor times the median distance, but never closer than outlier_trim_min_m [m] (on clean
+    # data the median is sub-millimetre and the factor alone would drop good edge points; 0:
+    # keep all).
     outlier_trim_factor: float = 2.5
+    outlier_trim_min_m: float = 0.005
     model_spacing_m: float = 0.004
-    # At most this many data points per refinement (random subsample; 0 = all).
+    # At most this many data points per refinement (fixed random subsample; 0 = all), and of
+    # those at most this many in the coarse GICP rounds and the first fine round, which only
+    # need the basin (0 = all).
     max_data_points: int = 2000
+    coarse_data_points: int = 1000
 
 
 @dataclass

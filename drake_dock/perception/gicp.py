@@ -20,17 +20,18 @@ refinement repeated. Model normals come from the station's boxes and cone
 (:func:`station_gicp_model`).
 
 Fitness and inlier RMSE are computed the same way for both backends, from exact closest-point
-distances (scipy cKDTree) after alignment: fitness = fraction of data points within
-``inlier_distance_m`` of the model, inlier RMSE = RMS of those distances.
+distances (small_gicp's KdTree of the whole model) after alignment: fitness = fraction of data
+points within ``inlier_distance_m`` of the model, inlier RMSE = RMS of those distances.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
+from numba import njit
 
 from drake_dock.config.perception import GicpConfig
 
@@ -49,7 +50,11 @@ class GicpResult:
 
 
 class GicpModel:
-    """The station model (frame S), with optional outward normals for visibility culling."""
+    """The station model (frame S), with optional outward normals for visibility culling.
+
+    Closest-point queries (trimming, fitness) use the same small_gicp KdTree as the
+    registration; each model is prepared (tree, covariances) once, on first use.
+    """
 
     def __init__(
         self,
@@ -59,27 +64,40 @@ class GicpModel:
     ):
         self.points = np.array(model_points_S, dtype=float).reshape(-1, 3)
         self.normals = None if normals_S is None else np.array(normals_S, dtype=float)
-        self.tree = cKDTree(self.points)
         self._k = int(covariance_neighbours)
         self._small = None
         self._open3d = None
         self._visible_cache = None
 
-    def visible_model(self, X_WS: np.ndarray, X_WO: np.ndarray, K: np.ndarray) -> GicpModel:
-        """The model restricted to :meth:`visible_from`, prepared; reused while the station's
-        pose relative to the camera stays within 1 cm / 1 deg of the one it was built for (the
-        usual case between tracking updates)."""
-        X_OS = np.linalg.inv(X_WO) @ X_WS
+    def nearest_distances(self, points: np.ndarray, num_threads: int = 1) -> np.ndarray:
+        """Distance [m] from each point (frame S) to its closest model point."""
+        _, tree = self.small_gicp(num_threads)
+        _, sq = tree.batch_nearest_neighbor_search(
+            np.ascontiguousarray(points, dtype=float), num_threads=num_threads
+        )
+        return np.sqrt(np.asarray(sq, dtype=float))
+
+    def visible_model(
+        self,
+        X_WS: np.ndarray,
+        X_WO: np.ndarray,
+        K: np.ndarray,
+        reuse_distance_fraction: float = 0.01,
+    ) -> GicpModel:
+        """The model restricted to :meth:`visible_from`, prepared; reused while the camera's
+        position in the station frame stays within ``reuse_distance_fraction`` of its distance
+        from where it was built. What a pinhole camera sees of a rigid object depends on that
+        position only, not on the camera's orientation, so yawing in place keeps the model;
+        building one costs ~10 ms (normals and covariances of ~9000 points)."""
+        p_SO = (np.linalg.inv(X_WS) @ X_WO)[:3, 3]
         cached = self._visible_cache
         if cached is not None:
-            X_prev, model = cached
-            dR = X_prev[:3, :3].T @ X_OS[:3, :3]
-            angle = np.degrees(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
-            if np.linalg.norm(X_prev[:3, 3] - X_OS[:3, 3]) < 0.01 and angle < 1.0:
+            p_prev, model = cached
+            if np.linalg.norm(p_SO - p_prev) < reuse_distance_fraction * np.linalg.norm(p_SO):
                 return model
         visible = self.visible_from(X_WS, X_WO, K)
         model = self.subset(visible) if visible.sum() >= 10 else self
-        self._visible_cache = (X_OS, model)
+        self._visible_cache = (p_SO, model)
         return model
 
     def subset(self, keep: np.ndarray) -> GicpModel:
@@ -99,33 +117,26 @@ class GicpModel:
         front-facing (normal towards the camera) and within ``depth_tolerance_m`` of the nearest
         model point in their ``block_px`` x ``block_px`` pixel block (a coarse z-buffer)."""
         X_OS = np.linalg.inv(X_WO) @ X_WS
-        p = self.points @ X_OS[:3, :3].T + X_OS[:3, 3]
-        z = p[:, 2]
-        ok = z > 0.05
-        if self.normals is not None:
-            n = self.normals @ X_OS[:3, :3].T
-            ok &= np.einsum("ij,ij->i", n, p) < 0.0
-        if not ok.any():
-            return ok
-        zs = np.where(ok, z, 1.0)
-        u = np.floor((K[0, 0] * p[:, 0] / zs + K[0, 2]) / block_px).astype(np.int64)
-        v = np.floor((K[1, 1] * p[:, 1] / zs + K[1, 2]) / block_px).astype(np.int64)
-        key = np.where(ok, (v + 100000) * 1000000 + (u + 100000), -1)
-        order = np.lexsort((z, key))
-        sorted_keys = key[order]
-        first = np.r_[True, sorted_keys[1:] != sorted_keys[:-1]]
-        group = np.cumsum(first) - 1
-        z_min = np.empty_like(z)
-        z_min[order] = z[order][first][group]
-        return ok & (z <= z_min + depth_tolerance_m)
+        normals = self.normals if self.normals is not None else np.zeros((0, 3))
+        return _visible_mask(
+            self.points,
+            normals,
+            np.ascontiguousarray(X_OS),
+            np.ascontiguousarray(K, dtype=float),
+            int(block_px),
+            float(depth_tolerance_m),
+        )
 
-    def small_gicp(self):
+    def small_gicp(self, num_threads: int = 1):
+        """(small_gicp cloud with normals and covariances, its KdTree), built on first use."""
         if self._small is None:
             import small_gicp
 
             cloud = small_gicp.PointCloud(self.points)
-            tree = small_gicp.KdTree(cloud)
-            small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=self._k)
+            tree = small_gicp.KdTree(cloud, num_threads=num_threads)
+            small_gicp.estimate_normals_covariances(
+                cloud, tree, num_neighbors=self._k, num_threads=num_threads
+            )
             self._small = (cloud, tree)
         return self._small
 
@@ -138,6 +149,58 @@ class GicpModel:
             cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(self._k))
             self._open3d = cloud
         return self._open3d
+
+
+@njit(cache=True)
+def _visible_mask(points, normals, X_OS, K, block_px, depth_tolerance_m):
+    """Kernel of :meth:`GicpModel.visible_from`: front-facing points (if normals are given,
+    one per point) within the tolerance of their pixel block's nearest point."""
+    n = points.shape[0]
+    u = np.empty(n, np.int64)
+    v = np.empty(n, np.int64)
+    z = np.empty(n)
+    ok = np.zeros(n, np.bool_)
+    u_min, v_min, u_max, v_max = 1 << 40, 1 << 40, -(1 << 40), -(1 << 40)
+    R, t = X_OS[:3, :3], X_OS[:3, 3]
+    with_normals = normals.shape[0] == n
+    for i in range(n):
+        a, b, c = points[i, 0], points[i, 1], points[i, 2]
+        px = R[0, 0] * a + R[0, 1] * b + R[0, 2] * c + t[0]
+        py = R[1, 0] * a + R[1, 1] * b + R[1, 2] * c + t[1]
+        pz = R[2, 0] * a + R[2, 1] * b + R[2, 2] * c + t[2]
+        z[i] = pz
+        if pz <= 0.05:
+            continue
+        if with_normals:
+            a, b, c = normals[i, 0], normals[i, 1], normals[i, 2]
+            nx = R[0, 0] * a + R[0, 1] * b + R[0, 2] * c
+            ny = R[1, 0] * a + R[1, 1] * b + R[1, 2] * c
+            nz = R[2, 0] * a + R[2, 1] * b + R[2, 2] * c
+            if nx * px + ny * py + nz * pz >= 0.0:
+                continue
+        ok[i] = True
+        u[i] = int(np.floor((K[0, 0] * px / pz + K[0, 2]) / block_px))
+        v[i] = int(np.floor((K[1, 1] * py / pz + K[1, 2]) / block_px))
+        u_min, u_max = min(u_min, u[i]), max(u_max, u[i])
+        v_min, v_max = min(v_min, v[i]), max(v_max, v[i])
+    if u_max < u_min:
+        return ok
+    # Beyond a 4096-block square the z-buffer would be huge: clamp (points that far off-image
+    # share border blocks, which only makes the culling more conservative).
+    width = min(u_max - u_min + 1, 4096)
+    height = min(v_max - v_min + 1, 4096)
+    nearest = np.full((height, width), np.inf)
+    for i in range(n):
+        if ok[i]:
+            r = min(v[i] - v_min, height - 1)
+            c = min(u[i] - u_min, width - 1)
+            nearest[r, c] = min(nearest[r, c], z[i])
+    for i in range(n):
+        if ok[i]:
+            r = min(v[i] - v_min, height - 1)
+            c = min(u[i] - u_min, width - 1)
+            ok[i] = z[i] <= nearest[r, c] + depth_tolerance_m
+    return ok
 
 
 def box_surface_normals(points_S: np.ndarray, boxes) -> np.ndarray:
@@ -199,15 +262,17 @@ def station_gicp_model(spacing_m: float = 0.004, covariance_neighbours: int = 10
 
 
 def alignment_quality(
-    data_W: np.ndarray, model: GicpModel, X_SW: np.ndarray, inlier_distance_m: float
+    data_W: np.ndarray,
+    model: GicpModel,
+    X_SW: np.ndarray,
+    inlier_distance_m: float,
+    num_threads: int = 1,
 ) -> tuple[float, float]:
     """(fitness, inlier RMSE [m]) of the data under X_SW against the model."""
     if len(data_W) == 0:
         return 0.0, float("inf")
-    dist, _ = model.tree.query(
-        data_W @ X_SW[:3, :3].T + X_SW[:3, 3], k=1, distance_upper_bound=inlier_distance_m
-    )
-    inliers = np.isfinite(dist)
+    dist = model.nearest_distances(data_W @ X_SW[:3, :3].T + X_SW[:3, 3], num_threads)
+    inliers = dist <= inlier_distance_m
     fitness = float(inliers.mean())
     rmse = float(np.sqrt(np.mean(dist[inliers] ** 2))) if inliers.any() else float("inf")
     return fitness, rmse
@@ -218,13 +283,16 @@ def refine(
     model: GicpModel,
     X_SW_init: np.ndarray,
     config: GicpConfig | None = None,
-    seed: int = 0,
     view: tuple[np.ndarray, np.ndarray] | None = None,
+    tracking: bool = False,
 ) -> GicpResult:
     """GICP from X_SW_init (4x4); never raises for small or empty clouds (returns unconverged).
 
     ``view = (X_WO, K)``, the camera pose and intrinsics of the data, turns on registration
-    against the visible model (module docstring).
+    against the visible model (module docstring). ``tracking``: X_SW_init is the previous
+    refinement's result, within millimetres, so the coarse rounds are left out
+    (``GicpConfig.tracking_coarse_rounds``): on a good start the coarse GICP on the subsample
+    moves the estimate 1-3 cm away, and the fine rounds have to bring it back.
     """
     config = config or GicpConfig()
     start = time.perf_counter()
@@ -235,94 +303,149 @@ def refine(
         return GicpResult(
             X_SW.copy(), 0.0, float("inf"), False, 0, time.perf_counter() - start, len(data)
         )
+    # A fixed random order (not a stride: the cloud comes in image-row order, and strided subsets
+    # of it form lines whose k-NN covariances are degenerate; Open3D's GICP then diverged); the
+    # coarse rounds take a prefix of it (GicpConfig.coarse_data_points).
+    data = data[np.random.default_rng(0).permutation(len(data))]
     if config.max_data_points and len(data) > config.max_data_points:
-        rng = np.random.default_rng(seed)
-        data = data[rng.choice(len(data), config.max_data_points, replace=False)]
+        data = data[: config.max_data_points]
     data = np.ascontiguousarray(data)
     if config.backend not in ("small_gicp", "open3d"):
         raise ValueError(f"unknown GICP backend {config.backend!r} (small_gicp or open3d)")
-    if config.backend == "small_gicp":
-        align = _refine_small_gicp
-        source = _small_gicp_source(data, config.covariance_neighbours)
-    else:
-        align, source = _refine_open3d, data
-    rounds = max(1, config.visibility_rounds) if view is not None else 1
     converged, iterations = False, 0
-    for round_index in range(rounds):
+    align = _refine_small_gicp if config.backend == "small_gicp" else _refine_open3d
+    X_SW_start = X_SW.copy()
+    coarse_rounds = config.tracking_coarse_rounds if tracking else config.coarse_rounds
+    for round_ in _rounds(config, view is not None, coarse_rounds):
         target = model
         if view is not None:
-            target = model.visible_model(np.linalg.inv(X_SW), view[0], view[1])
-        last = round_index == rounds - 1 and rounds > 1
-        kind = "PLANE_ICP" if last and config.final_point_to_plane else "GICP"
-        distance = config.fine_correspondence_distance_m if last else None
-        round_source = source
-        if last and config.outlier_trim_factor > 0:
+            reuse = config.visible_reuse_distance_fraction
+            if round_.kind != "GICP" and _corrected_view(X_SW_start, X_SW, view[0], config):
+                reuse = 0.0  # the coarse round moved the estimate: see it from where it is now
+                X_SW_start = X_SW.copy()
+            target = model.visible_model(np.linalg.inv(X_SW), view[0], view[1], reuse)
+        round_data = data
+        if round_.subsample and 0 < config.coarse_data_points < len(data):
+            round_data = data[: config.coarse_data_points]
+        if round_.trim:
             # Drop the points far from the (visible) model -- depth noise behind silhouettes,
             # mixed surfaces -- before the accurate final round: they bias its in-plane rotation.
-            d, _ = target.tree.query(data @ X_SW[:3, :3].T + X_SW[:3, 3], k=1)
-            keep = d <= config.outlier_trim_factor * max(float(np.median(d)), 1e-4)
+            d = target.nearest_distances(data @ X_SW[:3, :3].T + X_SW[:3, 3], config.num_threads)
+            keep = d <= max(
+                config.outlier_trim_factor * float(np.median(d)), config.outlier_trim_min_m
+            )
             if keep.sum() >= 10:
-                round_source = (
-                    _small_gicp_source(data[keep], config.covariance_neighbours)
-                    if config.backend == "small_gicp"
-                    else data[keep]
-                )
-        X_new, converged, n = align(round_source, target, X_SW, config, kind, distance)
+                round_data = np.ascontiguousarray(data[keep])
+        X_new, converged, n = align(round_data, target, X_SW, config, round_)
         iterations += n
         if not np.all(np.isfinite(X_new)):
             converged = False  # a diverged solve (Open3D can return NaN): keep the last pose
             break
         X_SW = X_new
-    fitness, rmse = alignment_quality(data, model, X_SW, config.inlier_distance_m)
+    fitness, rmse = alignment_quality(
+        data, model, X_SW, config.inlier_distance_m, config.num_threads
+    )
     return GicpResult(
         X_SW, fitness, rmse, converged, iterations, time.perf_counter() - start, len(data)
     )
 
 
-def _small_gicp_source(data: np.ndarray, neighbours: int):
+def _corrected_view(X_SW_a, X_SW_b, X_WO, config: GicpConfig) -> bool:
+    """Whether the camera's position in the station frame differs between the estimates X_SW_a
+    and X_SW_b by more than ``visible_rebuild_correction_fraction`` of its distance."""
+    p_a = (X_SW_a @ X_WO)[:3, 3]
+    p_b = (X_SW_b @ X_WO)[:3, 3]
+    limit = config.visible_rebuild_correction_fraction * np.linalg.norm(p_b)
+    return bool(np.linalg.norm(p_a - p_b) > limit)
+
+
+class Round(NamedTuple):
+    """One registration round of :func:`refine`."""
+
+    kind: str  # "GICP" or "PLANE_ICP"
+    distance_m: float  # correspondence distance
+    rotation_epsilon_deg: float  # convergence: update rotation below this ...
+    translation_epsilon_m: float  # ... and translation below this
+    max_iterations: int
+    subsample: bool  # on every k-th data point only (GicpConfig.coarse_data_points)
+    trim: bool  # without the data's outliers (GicpConfig.outlier_trim_factor)
+
+
+def _rounds(config: GicpConfig, have_view: bool, coarse_rounds: int) -> list[Round]:
+    """The rounds of :func:`refine`.
+
+    With a view: ``coarse_rounds`` GICP rounds (wide correspondence distance, loose
+    convergence, subsampled data; each against the model visible from the estimate so far), then
+    the fine round (point-to-plane if ``final_point_to_plane``, at the fine distance, tight
+    convergence). With ``outlier_trim_factor`` the fine round runs first on the subsample, then
+    on all data without its outliers. Without a view: one GICP round at the wide distance with
+    tight convergence.
+    """
+    wide, fine = config.max_correspondence_distance_m, config.fine_correspondence_distance_m
+    tight = (config.fine_rotation_epsilon_deg, config.fine_translation_epsilon_m)
+    tight += (config.max_iterations,)
+    loose = (config.coarse_rotation_epsilon_deg, config.coarse_translation_epsilon_m)
+    loose += (config.coarse_max_iterations,)
+    last = "PLANE_ICP" if config.final_point_to_plane else "GICP"
+    if not have_view:
+        return [Round("GICP", wide, *tight, False, False)]
+    rounds = [Round("GICP", wide, *loose, True, False)] * max(0, coarse_rounds)
+    if config.outlier_trim_factor <= 0:
+        return rounds + [Round(last, fine, *tight, False, False)]
+    # Trim only once the fine round has converged: residuals at the coarse estimate are largest
+    # on the points that show its remaining rotation error, so trimming there would hide it
+    # (1.3 deg left from a 5 deg start instead of 0.1 deg).
+    return rounds + [Round(last, fine, *tight, True, False), Round(last, fine, *tight, False, True)]
+
+
+def _small_gicp_source(data: np.ndarray, neighbours: int, kind: str, num_threads: int):
+    """The data as a small_gicp cloud; GICP needs its covariances (2.29), point-to-plane only
+    the target's normals."""
     import small_gicp
 
     source = small_gicp.PointCloud(data)
-    small_gicp.estimate_normals_covariances(
-        source, small_gicp.KdTree(source), num_neighbors=neighbours
-    )
+    if kind == "GICP":
+        tree = small_gicp.KdTree(source, num_threads=num_threads)
+        small_gicp.estimate_covariances(
+            source, tree, num_neighbors=neighbours, num_threads=num_threads
+        )
     return source
 
 
-def _refine_small_gicp(
-    source, model: GicpModel, X_init, config: GicpConfig, kind="GICP", distance=None
-):
+def _refine_small_gicp(data, model: GicpModel, X_init, config: GicpConfig, round_: Round):
     import small_gicp
 
-    target, target_tree = model.small_gicp()
+    target, target_tree = model.small_gicp(config.num_threads)
     result = small_gicp.align(
         target,
-        source,
+        _small_gicp_source(data, config.covariance_neighbours, round_.kind, config.num_threads),
         target_tree,
         init_T_target_source=X_init,
-        registration_type=kind,
-        max_correspondence_distance=distance or config.max_correspondence_distance_m,
-        max_iterations=config.max_iterations,
-        rotation_epsilon=np.radians(0.005),
-        translation_epsilon=1e-5,
+        registration_type=round_.kind,
+        max_correspondence_distance=round_.distance_m,
+        max_iterations=round_.max_iterations,
+        rotation_epsilon=np.radians(round_.rotation_epsilon_deg),
+        translation_epsilon=round_.translation_epsilon_m,
+        num_threads=config.num_threads,
     )
     return np.asarray(result.T_target_source), bool(result.converged), int(result.iterations)
 
 
-def _refine_open3d(data, model: GicpModel, X_init, config: GicpConfig, kind="GICP", distance=None):
+def _refine_open3d(data, model: GicpModel, X_init, config: GicpConfig, round_: Round):
     import open3d as o3d
 
     reg = o3d.pipelines.registration
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(data))
     source.estimate_covariances(o3d.geometry.KDTreeSearchParamKNN(config.covariance_neighbours))
     criteria = reg.ICPConvergenceCriteria(
-        relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=config.max_iterations
+        relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=round_.max_iterations
     )
-    if kind == "PLANE_ICP":
+    distance = round_.distance_m
+    if round_.kind == "PLANE_ICP":
         result = reg.registration_icp(
             source,
             model.open3d(),
-            distance or config.max_correspondence_distance_m,
+            distance,
             X_init,
             reg.TransformationEstimationPointToPlane(),
             criteria,
@@ -331,9 +454,9 @@ def _refine_open3d(data, model: GicpModel, X_init, config: GicpConfig, kind="GIC
         result = reg.registration_generalized_icp(
             source,
             model.open3d(),
-            distance or config.max_correspondence_distance_m,
+            distance,
             X_init,
             reg.TransformationEstimationForGeneralizedICP(),
             criteria,
         )
-    return np.asarray(result.transformation).copy(), True, config.max_iterations
+    return np.asarray(result.transformation).copy(), True, round_.max_iterations

@@ -155,6 +155,7 @@ class GicpTracker(LeafSystem):
                 np.linalg.inv(X_WS_prev),
                 g,
                 view=(cloud.X_WO, self._K),
+                tracking=new.filtering,
             )
             new.last_runtime_s = result.runtime_s
             X_WS = np.linalg.inv(result.X_SW)
