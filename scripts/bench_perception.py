@@ -8,8 +8,10 @@ On VTK renders (drake_dock.rendering.render_frame) from the second Table 6.1 pos
 * ``preprocess``: one 640x480 depth frame -> station cloud (and the tracking cloud);
 * ``goicp`` / ``goicp_planar``: GO-ICP on that cloud, full SO(3) / planar prior (the distance
   transform is loaded from its cache, not timed);
-* ``gicp`` / ``gicp_open3d``: one update of a tracking sequence (each from the last estimate,
-  the first 1 cm off), small_gicp / Open3D.
+* ``gicp`` / ``gicp_open3d``: one update of a tracking sequence from a still robot (each from
+  the last estimate, after a warm-up from 1 cm off), small_gicp / Open3D;
+* ``gicp_moving``: the same while the robot approaches at 0.1 m/s and 3 deg/s (the visible
+  model is rebuilt as the viewpoint moves).
 
 Times are wall-clock on whatever else the machine runs; the JSON keeps every sample.
 """

@@ -329,8 +329,8 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
     """Wall-clock seconds of each perception stage on the default view (for benchmarks).
 
     Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame), ``goicp`` (full
-    SO(3)), ``goicp_planar``, ``gicp`` (one update of a tracking sequence, small_gicp) and
-    ``gicp_open3d``.
+    SO(3)), ``goicp_planar``, ``gicp`` (one update of a tracking sequence from a still robot,
+    small_gicp), ``gicp_open3d`` and ``gicp_moving`` (small_gicp while the robot approaches).
     GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a 1 m translation, so
     that the identity (where its first ICP starts) is no hint; ``goicp_failures`` counts results
     in a wrong basin, more than 10 cm / 15 deg from the truth (before verification, which
@@ -394,4 +394,42 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
             if np.all(np.isfinite(result.X_SW)):
                 X = result.X_SW
             times[key].append(result.runtime_s)
+    times["gicp_moving"] = _moving_tracking_times(scenario, pipeline, pose, repeats, rng)
+    return times
+
+
+def _moving_tracking_times(scenario, pipeline, pose, repeats: int, rng) -> list[float]:
+    """GICP tracking updates while the robot approaches: 1 cm closer and 0.3 deg more yaw per
+    0.1 s update (0.1 m/s, 3 deg/s, about the closed loop's hybrid phase), fresh noise each, so
+    that the visible model is rebuilt as the viewpoint moves (GicpConfig's reuse fraction)."""
+    from drake_dock.geometry import X_WS_from_planar
+    from drake_dock.perception.gicp import refine, station_gicp_model
+    from drake_dock.rendering import render_frame
+    from drake_dock.sensor_noise import add_depth_noise
+
+    st = scenario.station_pose
+    model = station_gicp_model(
+        pipeline.config.gicp.model_spacing_m, pipeline.config.gicp.covariance_neighbours
+    )
+    X_SW = np.linalg.inv(X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4())
+    toward = np.array([st.x - pose[0], st.y - pose[1]])
+    toward /= np.linalg.norm(toward)
+    times = []
+    for k in range(repeats + 1):
+        frame = render_frame(
+            scenario,
+            (
+                pose[0] + 0.01 * k * toward[0],
+                pose[1] + 0.01 * k * toward[1],
+                pose[2] + math.radians(0.3 * k),
+            ),
+        )
+        X_WO = frame.X_WO.GetAsMatrix4()
+        cloud = pipeline.preprocess(add_depth_noise(frame.depth, scenario.noise, rng), X_WO)
+        result = refine(
+            cloud.tracking_points_W, model, X_SW, pipeline.config.gicp, (X_WO, pipeline.K), k > 0
+        )
+        X_SW = result.X_SW
+        if k > 0:
+            times.append(result.runtime_s)
     return times

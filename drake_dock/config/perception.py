@@ -171,8 +171,9 @@ class GicpConfig:
     # fraction of its distance since it was last built (0.02: a 1.1 deg change of viewpoint; a
     # model seen from 2 deg off, as GO-ICP's estimate leaves it, doubles the attitude error).
     visible_reuse_distance_fraction: float = 0.02
-    # ... and always before the fine round when the coarse round corrected the estimate's view
-    # by more than this fraction (after a GO-ICP start; tracking corrections are ~0.1 %).
+    # ... and always before the fine round when the coarse rounds corrected the estimate's view
+    # by more than this fraction (after a GO-ICP start: 1-2 deg, i.e. 2-7 cm of viewpoint at
+    # 2 m; tracking updates run no coarse round).
     visible_rebuild_correction_fraction: float = 0.005
     # Threads of the registration and of the closest-point queries.
     num_threads: int = 2

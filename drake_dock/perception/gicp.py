@@ -314,16 +314,17 @@ def refine(
         raise ValueError(f"unknown GICP backend {config.backend!r} (small_gicp or open3d)")
     converged, iterations = False, 0
     align = _refine_small_gicp if config.backend == "small_gicp" else _refine_open3d
-    X_SW_start = X_SW.copy()
+    X_SW_start, previous_kind = X_SW.copy(), None
     coarse_rounds = config.tracking_coarse_rounds if tracking else config.coarse_rounds
     for round_ in _rounds(config, view is not None, coarse_rounds):
         target = model
         if view is not None:
             reuse = config.visible_reuse_distance_fraction
-            if round_.kind != "GICP" and _corrected_view(X_SW_start, X_SW, view[0], config):
+            after_coarse = previous_kind == "GICP" and round_.kind != "GICP"
+            if after_coarse and _corrected_view(X_SW_start, X_SW, view[0], config):
                 reuse = 0.0  # the coarse round moved the estimate: see it from where it is now
-                X_SW_start = X_SW.copy()
             target = model.visible_model(np.linalg.inv(X_SW), view[0], view[1], reuse)
+        previous_kind = round_.kind
         round_data = data
         if round_.subsample and 0 < config.coarse_data_points < len(data):
             round_data = data[: config.coarse_data_points]
