@@ -128,3 +128,64 @@ def test_motion_check_rejects_impossible_jumps():
     X2[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
     assert not plausible_motion(X0, X2, 0.1, 1.0, 90.0, 0.1)
     assert plausible_motion(X0, X2, 1.0, 1.0, 90.0, 0.1)
+
+
+def _visible_reference(points, normals, X_OS, K, block_px=2, tolerance=0.004):
+    """Plain-numpy visibility (front-facing, within the tolerance of its block's nearest)."""
+    p = points @ X_OS[:3, :3].T + X_OS[:3, 3]
+    n = normals @ X_OS[:3, :3].T
+    ok = (p[:, 2] > 0.05) & (np.einsum("ij,ij->i", n, p) < 0.0)
+    u = np.floor((K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]) / block_px).astype(int)
+    v = np.floor((K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]) / block_px).astype(int)
+    nearest = {}
+    for i in np.flatnonzero(ok):
+        key = (u[i], v[i])
+        nearest[key] = min(nearest.get(key, np.inf), p[i, 2])
+    return np.array([ok[i] and p[i, 2] <= nearest[(u[i], v[i])] + tolerance for i in range(len(p))])
+
+
+def test_visibility_kernel_matches_a_plain_reference(model, view):
+    _, X_WO, K = view
+    rng = np.random.default_rng(1)
+    subset = rng.choice(len(model.points), 4000, replace=False)
+    small = model.subset(subset)
+    X_WS = np.eye(4)
+    X_WS[:3, :3] = Rotation.from_euler("z", 20, degrees=True).as_matrix()
+    expected = _visible_reference(small.points, small.normals, np.linalg.inv(X_WO) @ X_WS, K)
+    got = small.visible_from(X_WS, X_WO, K)
+    assert 0 < expected.sum() < len(expected)
+    assert np.array_equal(got, expected)
+
+
+def test_visible_model_follows_the_viewpoint_not_the_view_direction(model, view):
+    """Yawing the camera in place keeps the visible model; moving it 10 cm rebuilds it."""
+    _, X_WO, K = view
+    fresh = station_gicp_model(0.004)
+    first = fresh.visible_model(np.eye(4), X_WO, K, 0.02)
+    yawed = X_WO.copy()
+    yawed[:3, :3] = Rotation.from_euler("y", 3, degrees=True).as_matrix() @ X_WO[:3, :3]
+    assert fresh.visible_model(np.eye(4), yawed, K, 0.02) is first
+    moved = X_WO.copy()
+    moved[:3, 3] += np.array([0.0, 0.1, 0.0])
+    rebuilt = fresh.visible_model(np.eye(4), moved, K, 0.02)
+    assert rebuilt is not first and len(rebuilt.points) > 0.2 * len(fresh.points)
+
+
+def test_tracking_update_from_a_good_estimate(model, view):
+    """Tracking mode (no coarse round) from 5 mm / 0.3 deg off: back within 5 mm / 0.2 deg."""
+    cloud, X_WO, K = view
+    X_init = np.eye(4)
+    X_init[:3, :3] = Rotation.from_euler("z", 0.3, degrees=True).as_matrix()
+    X_init[:3, 3] = [0.003, -0.003, 0.002]
+    result = refine(cloud.tracking_points_W, model, X_init, GicpConfig(), (X_WO, K), True)
+    position, angle = _errors(result.X_SW)
+    assert position < 0.005 and angle < 0.2, (position, angle)
+
+
+def test_nearest_distances_match_scipy(model):
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(2)
+    queries = model.points[rng.choice(len(model.points), 300)] + rng.normal(0, 0.01, (300, 3))
+    expected, _ = cKDTree(model.points).query(queries)
+    np.testing.assert_allclose(model.nearest_distances(queries), expected, atol=1e-9)

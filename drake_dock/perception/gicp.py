@@ -6,18 +6,25 @@ from an initial X_SW and returns the refined X_SW with its fitness. Two backends
 * ``small_gicp`` (default): koide3/small_gicp's GICP with per-point covariances from k-NN;
 * ``open3d``: ``open3d.pipelines.registration.registration_generalized_icp``.
 
-Measured on the station cloud at ~2 m (``scripts/bench_perception.py``): small_gicp refines in a
-few milliseconds, Open3D takes several times longer for the same accuracy, so small_gicp is the
-default (DESIGN.md's prototype found the same: 10 ms against 28 ms, and more accurate).
+Measured on the station cloud at ~2 m (``scripts/bench_perception.py``, medians): a tracking
+update takes ~8 ms with small_gicp (~10 ms while the robot moves), Open3D ~40 ms, and Open3D's
+GICP can diverge on small subsamples, so small_gicp is the default.
 
 The model is the station's CAD cloud, which holds faces no camera sees at once (backs, the
 panel's rear, posts behind the panel). Registered against all of it, GICP slides into local
 minima a few centimetres off (a 5 cm start offset along the view puts the front panel onto the
 rear posts). So when the camera pose and intrinsics are given, each refinement registers against
 the *visible* model: points whose outward normal faces the camera and that survive a coarse
-z-buffer from the current estimate; the visible set is recomputed from the result once and the
-refinement repeated. Model normals come from the station's boxes and cone
-(:func:`station_gicp_model`).
+z-buffer from the current estimate. Model normals come from the station's boxes and cone
+(:func:`station_gicp_model`). A visible model costs ~10 ms to prepare (k-NN normals and
+covariances of ~9000 points), so it is kept while the camera's position in the station frame
+moves less than a fraction of its distance, and rebuilt after a coarse round corrected the
+estimate.
+
+Rounds (:func:`_rounds`): from an initial pose (GO-ICP's), a coarse GICP round on a subsample
+(wide correspondence distance) finds the basin; then point-to-plane rounds at the fine distance,
+first on the subsample, then on all data points without outliers. A tracking update starts from
+the last GICP result and leaves the coarse round out: from a good start it only adds error.
 
 Fitness and inlier RMSE are computed the same way for both backends, from exact closest-point
 distances (small_gicp's KdTree of the whole model) after alignment: fitness = fraction of data
