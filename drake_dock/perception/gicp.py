@@ -375,7 +375,7 @@ class Round(NamedTuple):
     rotation_epsilon_deg: float  # convergence: update rotation below this ...
     translation_epsilon_m: float  # ... and translation below this
     max_iterations: int
-    subsample: bool  # on every k-th data point only (GicpConfig.coarse_data_points)
+    subsample: bool  # on the first GicpConfig.coarse_data_points data points only
     trim: bool  # without the data's outliers (GicpConfig.outlier_trim_factor)
 
 
