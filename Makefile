@@ -24,12 +24,13 @@ bench: setup
 
 setup: system-deps $(STAMP)
 
-# Open3D needs libusb-1.0 and libgomp at import time; graphviz draws the diagram wiring (SVG).
+# Open3D needs libusb-1.0 and libgomp at import time; graphviz draws the diagram wiring (SVG);
+# xvfb is the X server of the optional GL renderer (camera.renderer: gl).
 # Drake's VTK renderer needs nothing else headless.
 system-deps:
-	@if ! ldconfig -p | grep -q 'libusb-1.0.so.0' || ! ldconfig -p | grep -q 'libgomp.so.1' || ! command -v dot >/dev/null; then \
-	  echo "Installing Debian packages libusb-1.0-0 libgomp1 graphviz"; \
-	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0 libgomp1 graphviz; \
+	@if ! ldconfig -p | grep -q 'libusb-1.0.so.0' || ! ldconfig -p | grep -q 'libgomp.so.1' || ! command -v dot >/dev/null || ! command -v Xvfb >/dev/null; then \
+	  echo "Installing Debian packages libusb-1.0-0 libgomp1 graphviz xvfb"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0 libgomp1 graphviz xvfb; \
 	fi
 
 $(STAMP): pyproject.toml

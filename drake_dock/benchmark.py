@@ -1,5 +1,6 @@
 """Timing of pipeline stages: medians and p95 over repeated runs (``drake-dock bench``)."""
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,11 +44,53 @@ def bench_render(scenario, repeats: int = 30) -> dict[str, StageTiming]:
 
     results = {}
     for label, factor in (("render", 1.0), ("render_half_resolution", 0.5)):
-        s = _with_camera(scenario, scenario.camera.scaled(factor))
-        renderer = RgbdRenderer(s)
+        renderer = RgbdRenderer(_with_camera(scenario, scenario.camera.scaled(factor)))
         poses = _poses_in_view(repeats + 2)
         results[label] = time_calls(lambda i, r=renderer, p=poses: r.render(*p[i]), repeats)
+    if gl_available():
+        # The other engine in a fresh process: VTK and GL contexts do not mix in one process
+        # (GLX BadAccess after a VTK render).
+        other = "vtk" if scenario.camera.renderer == "gl" else "gl"
+        camera = dataclasses.replace(scenario.camera, renderer=other)
+        samples = in_fresh_process(_render_samples, _with_camera(scenario, camera), repeats)
+        results[f"render_{other}"] = StageTiming(samples)
     return results
+
+
+def _render_samples(scenario, repeats: int) -> list[float]:
+    from drake_dock.rendering import RgbdRenderer
+
+    renderer = RgbdRenderer(scenario)
+    poses = _poses_in_view(repeats + 2)
+    return time_calls(lambda i: renderer.render(*poses[i]), repeats).samples_ms
+
+
+def in_fresh_process(function, *args):
+    """``function(*args)`` in a new (spawned) Python process; its return value."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(function, *args).result()
+
+
+def gl_available() -> bool:
+    """Whether the GL renderer can run here (an X display, or Xvfb to start one)."""
+    import os
+    import shutil
+
+    return bool(os.environ.get("DISPLAY")) or shutil.which("Xvfb") is not None
+
+
+def camera_variants(scenario) -> dict:
+    """{label: scenario} of the render engines whose closed-loop real-time factor bench reports:
+    the scenario's own, VTK and (when it can run here) GL."""
+    variants = {"scenario": scenario}
+    for engine in ["vtk"] + (["gl"] if gl_available() else []):
+        variants[engine] = _with_camera(
+            scenario, dataclasses.replace(scenario.camera, renderer=engine)
+        )
+    return variants
 
 
 def bench_noise(scenario, repeats: int = 30) -> StageTiming:
@@ -95,17 +138,21 @@ def bench_all(scenario, repeats: int = 30, progress=None) -> dict:
     for name, function in _optional_stage_benchmarks():
         say(f"timing {name} ...")
         stages[name] = function(scenario, repeats)
-    real_time_factor = None
+    real_time_factor, by_camera = None, {}
     try:
         from drake_dock.episode import measure_real_time_factor
     except ImportError:
         pass
     else:
-        say("timing the closed loop ...")
-        real_time_factor = measure_real_time_factor(scenario)
+        for label, variant in camera_variants(scenario).items():
+            say(f"timing the closed loop ({label}) ...")
+            # Each in its own process: one render engine kind per process (see bench_render).
+            by_camera[label] = in_fresh_process(measure_real_time_factor, variant)
+        real_time_factor = by_camera["scenario"]
     return {
         "stages": {name: timing.as_dict() for name, timing in stages.items()},
         "real_time_factor": real_time_factor,
+        "real_time_factor_by_camera": by_camera,
     }
 
 

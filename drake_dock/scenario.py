@@ -73,6 +73,10 @@ class CameraParams:
     # Depth range of the sensor [m]; outside it the depth image holds no return.
     depth_min_m: float = 0.1
     depth_max_m: float = 6.0
+    # Render engine: "vtk" (Drake's RenderEngineVtk, headless) or "gl" (RenderEngineGl: about
+    # twice as fast on this machine's software OpenGL; needs an X display, a private Xvfb is
+    # started when there is none, see drake_dock/display.py).
+    renderer: str = "vtk"
 
     def intrinsics(self) -> np.ndarray:
         """K of eq. (2.4)."""
@@ -206,6 +210,8 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         fail("max_duration_s", f"must be > 0, got {scenario.max_duration_s}")
     if scenario.camera.width < 16 or scenario.camera.height < 16:
         fail("camera", "width and height must be at least 16 px")
+    if scenario.camera.renderer not in ("vtk", "gl"):
+        fail("camera.renderer", f"{scenario.camera.renderer!r} is not vtk or gl")
     if scenario.vehicle.mass_kg <= 0 or min(scenario.vehicle.inertia_kg_m2) <= 0:
         fail("vehicle", "mass and inertia must be positive")
     if len(scenario.vehicle.inertia_kg_m2) != 3:

@@ -41,8 +41,14 @@ def add_depth_noise(
 
 def add_color_noise(rgba: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
     """Noisy copy of an RGB(A) uint8 image: additive Gaussian noise of pixel_sigma levels on RGB."""
-    out = np.array(rgba, copy=True)
-    if config.pixel_sigma > 0:
-        noise = _gaussian_field(out[..., :3].shape, config.pixel_sigma, rng)
-        out[..., :3] = cv2.add(out[..., :3], noise, dtype=cv2.CV_8U)
+    if config.pixel_sigma <= 0:
+        return np.array(rgba, copy=True)
+    if rgba.shape[-1] == 3:
+        noise = _gaussian_field(rgba.shape, config.pixel_sigma, rng)
+        return cv2.add(np.ascontiguousarray(rgba), noise, dtype=cv2.CV_8U)
+    # On a contiguous RGB copy: cv2.add on the strided RGB view of RGBA is 3x slower.
+    rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)
+    noise = _gaussian_field(rgb.shape, config.pixel_sigma, rng)
+    out = cv2.cvtColor(cv2.add(rgb, noise, dtype=cv2.CV_8U), cv2.COLOR_RGB2RGBA)
+    out[..., 3] = rgba[..., 3]
     return out

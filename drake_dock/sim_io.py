@@ -102,16 +102,29 @@ def lab_lights() -> list[LightParameter]:
     ]
 
 
-def ensure_renderer(scene_graph: SceneGraph) -> None:
-    if not scene_graph.HasRenderer(RENDERER_NAME):
-        params = RenderEngineVtkParams()
+def ensure_renderer(scene_graph: SceneGraph, engine: str = "vtk") -> None:
+    """Add the camera's render engine ("vtk" or "gl", CameraParams.renderer) with the lab's
+    lights, once."""
+    if scene_graph.HasRenderer(RENDERER_NAME):
+        return
+    if engine == "gl":
+        from pydrake.geometry import MakeRenderEngineGl, RenderEngineGlParams
+
+        from drake_dock.display import ensure_display
+
+        ensure_display()
+        params = RenderEngineGlParams()
         params.lights = lab_lights()
-        scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
+        scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineGl(params))
+        return
+    params = RenderEngineVtkParams()
+    params.lights = lab_lights()
+    scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
 
 
 def add_rgbd_sensor(builder, plant, scene_graph, base_body, camera: CameraParams) -> RgbdSensor:
     """Drake RgbdSensor on the robot at X_BO (optical frame of eq. (3.1)), VTK renderer."""
-    ensure_renderer(scene_graph)
+    ensure_renderer(scene_graph, camera.renderer)
     color_camera, depth_camera = camera_config(camera).MakeCameras()
     sensor = builder.AddSystem(
         RgbdSensor(

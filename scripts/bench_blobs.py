@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/bench_blobs.py [--renders 10] [--poses 200] [--out bench_blobs.json]
 
-* Accuracy on VTK renders (drake_dock.rendering.render_frame) at camera-to-panel distances of
+* Accuracy on VTK (or, with --renderer gl, GL) renders (drake_dock.rendering.render_frame) at camera-to-panel distances of
   1 m and 2 m and at the docked pose, noise-free, with the scenario's sensor noise
   (drake_dock.sensor_noise), and noisy then dimmed to 35 % or blurred (sigma 1.5 px), against
   the projected fiducial centres: RMS pixel error.
@@ -31,6 +31,7 @@ def main() -> int:
     parser.add_argument("--poses", type=int, default=200, help="synthetic poses for ordering")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="", help="write the figures as JSON here")
+    parser.add_argument("--renderer", default="vtk", choices=["vtk", "gl"], help="render engine")
     args = parser.parse_args()
 
     from drake_dock.rendering import render_frame
@@ -39,6 +40,7 @@ def main() -> int:
 
     rng = np.random.default_rng(args.seed)
     scenario = Scenario()
+    scenario.camera.renderer = args.renderer
     config = BlobDetectorConfig()
     st = scenario.station_pose
     X_WS = geometry.X_WS_from_planar(st.x, st.y, st.yaw_rad)

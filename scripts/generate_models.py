@@ -255,7 +255,8 @@ def main() -> None:
         obj, mtl = textured_quad_obj(name, w, h, f"{name}.png")
         (MESHES / f"{name}.obj").write_text(obj)
         (MESHES / f"{name}.mtl").write_text(mtl)
-        img = texture_image(seed, (512, int(512 * w / h)), base)
+        # Width a multiple of 4: RGB rows then need no padding (Drake's GL engine garbles them).
+        img = texture_image(seed, (512, 4 * round(128 * w / h)), base)
         cv2.imwrite(str(MESHES / f"{name}.png"), img[..., ::-1])
     (MODELS / "station.sdf").write_text(station_sdf())
     (MODELS / "free_flyer.sdf").write_text(free_flyer_sdf(params))

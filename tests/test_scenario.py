@@ -42,6 +42,7 @@ def test_overrides_from_a_yaml_string():
         ("a: [\n", "not valid YAML"),
         ("perception: {gicp: {backend: pcl}}\n", "perception.gicp.backend"),
         ("control: {solver: cplex}\n", "control.solver"),
+        ("camera: {renderer: ospray}\n", "camera.renderer"),
     ],
 )
 def test_bad_files_name_the_key_and_the_file(tmp_path, text, fragment):

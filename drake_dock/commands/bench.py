@@ -35,6 +35,8 @@ def run(args: argparse.Namespace) -> int:
             f"{name:<{width}}  median {figures['median_ms']:8.2f} ms   p95 "
             f"{figures['p95_ms']:8.2f} ms   n={figures['n']}"
         )
-    print(f"real-time factor: {report['real_time_factor']}")
+    print(f"real-time factor: {report['real_time_factor']:.2f}")
+    for label, factor in report.get("real_time_factor_by_camera", {}).items():
+        print(f"  camera {label:<14} real-time factor {factor:.2f}")
     print(out / "bench.json")
     return 0

@@ -1,0 +1,70 @@
+"""An X display for Drake's RenderEngineGl: the environment's, or a private Xvfb started once.
+
+RenderEngineGl needs GLX, so a headless machine needs a virtual X server. :func:`ensure_display`
+returns ``$DISPLAY`` when it is set; otherwise it starts ``Xvfb`` (Debian package ``xvfb``,
+which ``make setup`` installs) on a free display number, exports ``DISPLAY`` for this process and
+the processes it starts; the server gets SIGTERM when this process ends, however it ends (not
+earlier, at exit handlers: the GL contexts still open then would lose their server).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import shutil
+import signal
+import subprocess
+
+_started: subprocess.Popen | None = None
+
+
+class DisplayError(RuntimeError):
+    """No X display and none can be started."""
+
+
+def _die_with_parent() -> None:
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:  # not Linux: the server outlives us
+        pass
+
+
+def ensure_display(timeout_s: float = 10.0) -> str:
+    """The X display to render on (``:N``), starting a private Xvfb if there is none."""
+    global _started
+    if os.environ.get("DISPLAY"):
+        return os.environ["DISPLAY"]
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        raise DisplayError(
+            "camera.renderer 'gl' needs an X display: DISPLAY is not set and Xvfb is not "
+            "installed (run `make setup`, or `apt-get install xvfb`), or use renderer: vtk"
+        )
+    read_fd, write_fd = os.pipe()
+    _started = subprocess.Popen(
+        [xvfb, "-displayfd", str(write_fd), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+        pass_fds=(write_fd,),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=_die_with_parent,
+    )
+    os.close(write_fd)
+    number = b""
+    try:
+        while not number.endswith(b"\n"):
+            ready, _, _ = select.select([read_fd], [], [], timeout_s)
+            chunk = os.read(read_fd, 16) if ready else b""
+            if not chunk:
+                break
+            number += chunk
+    finally:
+        os.close(read_fd)
+    if not number.strip().isdigit():
+        _started.terminate()
+        raise DisplayError(f"Xvfb did not report a display within {timeout_s:.0f} s")
+    os.environ["DISPLAY"] = f":{number.decode().strip()}"
+    return os.environ["DISPLAY"]

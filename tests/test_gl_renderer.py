@@ -1,0 +1,60 @@
+"""The optional GL renderer (camera.renderer: gl) on a private Xvfb: same depth and fiducial
+positions as the VTK renderer. GL runs in a fresh process without DISPLAY (one engine kind per
+process), VTK in this one."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drake_dock.config.features import BlobDetectorConfig
+from drake_dock.perception.blobs import detect_fiducials
+from drake_dock.rendering import RgbdRenderer
+from drake_dock.scenario import Scenario
+
+POSE = (1.2, 0.1, float(np.deg2rad(4.0)))
+
+SCRIPT = """
+import dataclasses, json, os, sys
+import numpy as np
+from drake_dock.rendering import RgbdRenderer
+from drake_dock.scenario import Scenario
+scenario = Scenario()
+scenario.camera = dataclasses.replace(scenario.camera.scaled(0.5), renderer="gl")
+frame = RgbdRenderer(scenario).render(*json.loads(sys.argv[1]))
+np.savez(sys.argv[2], color=frame.color, depth=frame.depth)
+print("DISPLAY=" + os.environ.get("DISPLAY", ""))
+"""
+
+
+def _features(color, K):
+    return np.asarray(detect_fiducials(color, K, BlobDetectorConfig()).s_px, dtype=float)
+
+
+@pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed (make setup)")
+def test_gl_renderer_matches_vtk_without_a_display(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    out = tmp_path / "gl.npz"
+    run = subprocess.run(
+        [sys.executable, "-c", SCRIPT, json.dumps(POSE), str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "DISPLAY=:" in run.stdout  # a private Xvfb was started
+    gl = np.load(out)
+    scenario = Scenario()
+    scenario.camera = scenario.camera.scaled(0.5)
+    vtk = RgbdRenderer(scenario).render(*POSE)
+    both = np.isfinite(vtk.depth) & np.isfinite(gl["depth"]) & (vtk.depth > 0) & (gl["depth"] > 0)
+    assert both.mean() > 0.5
+    assert np.median(np.abs(vtk.depth[both] - gl["depth"][both])) < 1e-3
+    f_vtk, f_gl = _features(vtk.color, vtk.K), _features(gl["color"], vtk.K)
+    assert np.isfinite(f_vtk).all() and np.isfinite(f_gl).all()
+    np.testing.assert_allclose(f_gl, f_vtk, atol=0.5)
