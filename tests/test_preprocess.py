@@ -118,3 +118,25 @@ def test_station_cluster_beats_a_larger_wall_remnant():
     assert np.all(np.abs(kept[:, 1]) < 0.3)  # nothing of the strip at y = 2.5
     # Only the strip: no station-sized cluster at all.
     assert len(pp.station_cluster(strip, PreprocessConfig())) == 0
+
+
+def test_tracking_pass_reads_fewer_pixels_near_the_station_for_the_same_surface():
+    """At 0.6 m the tracking pass strides over pixels (a pixel spans 1.2 mm, the voxels 6 mm);
+    the strided cloud lies on the same surface as the full-resolution one."""
+    from drake_dock.rendering import render_frame
+
+    K = Scenario().camera.intrinsics()
+    config = PreprocessConfig()
+    assert pp.tracking_stride(2.0, K, config) == 1
+    assert pp.tracking_stride(0.5, K, config) == 3
+    assert pp.tracking_stride(0.5, K, PreprocessConfig(tracking_samples_per_voxel=0)) == 1
+    frame = render_frame(Scenario(), (0.6, 0.02, 0.02))
+    X_WO = frame.X_WO.GetAsMatrix4()
+    strided = pp.preprocess_depth(frame.depth, frame.K, X_WO, config)
+    full = pp.preprocess_depth(
+        frame.depth, frame.K, X_WO, PreprocessConfig(tracking_samples_per_voxel=0)
+    )
+    assert strided.valid and full.valid
+    assert len(strided.tracking_points_W) > 0.6 * len(full.tracking_points_W)
+    d, _ = cKDTree(full.tracking_points_W).query(strided.tracking_points_W)
+    assert np.median(d) < 0.003 and np.percentile(d, 95) < 0.006

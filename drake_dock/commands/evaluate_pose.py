@@ -328,7 +328,8 @@ def _plot(path: Path, rows: list[dict], trials: list[dict]) -> None:
 def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict:
     """Wall-clock seconds of each perception stage on the default view (for benchmarks).
 
-    Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame), ``goicp`` (full
+    Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame; ``preprocess_near``
+    0.6 m from the station), ``goicp`` (full
     SO(3)), ``goicp_planar``, ``gicp`` (one update of a tracking sequence from a still robot,
     small_gicp), ``gicp_open3d`` and ``gicp_moving`` (small_gicp while the robot approaches).
     GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a 1 m translation, so
@@ -354,9 +355,20 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
         start = time.perf_counter()
         clouds.append(pipeline.preprocess(depth, X_WO))
         times["preprocess"].append(time.perf_counter() - start)
+    # The same 0.6 m from the station, where it fills most of the image (the docking approach).
+    st = scenario.station_pose
+    near = render_frame(
+        scenario, (st.x + 0.6 * math.cos(st.yaw_rad), st.y + 0.6 * math.sin(st.yaw_rad), st.yaw_rad)
+    )
+    X_WO_near = near.X_WO.GetAsMatrix4()
+    times["preprocess_near"] = []
+    for _ in range(repeats):
+        noisy = add_depth_noise(near.depth, scenario.noise, rng)
+        start = time.perf_counter()
+        pipeline.preprocess(noisy, X_WO_near)
+        times["preprocess_near"].append(time.perf_counter() - start)
     from drake_dock.geometry import X_WS_from_planar
 
-    st = scenario.station_pose
     X_WS = X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4()
     X_SW = np.linalg.inv(X_WS)
     g = pipeline.config.goicp

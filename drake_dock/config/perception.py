@@ -55,6 +55,10 @@ class PreprocessConfig:
     # widened by the margin [px]): its voxel size [m]; 0 = track on the 0.012 m cloud.
     tracking_voxel_size_m: float = 0.006
     tracking_margin_px: int = 4
+    # Read every k-th pixel in the tracking pass, k as large as still leaves this many pixels
+    # along a voxel edge at the station's nearest depth (0 = every pixel): near the station a
+    # pixel spans 1 mm and the full-resolution pass read ~300 000 pixels for 6 mm voxels.
+    tracking_samples_per_voxel: float = 2.0
 
 
 @dataclass

@@ -322,8 +322,9 @@ def tracking_cloud(
         int(np.ceil(u.max())) + m + 1,
         int(np.ceil(v.max())) + m + 1,
     )
+    stride = tracking_stride(float(p_O[:, 2].min()), K, config)
     points = transform_points(
-        X_WO, depth_to_points_O(depth, K, 1, config.depth_min_m, config.depth_max_m, window)
+        X_WO, depth_to_points_O(depth, K, stride, config.depth_min_m, config.depth_max_m, window)
     )
     if len(points) == 0:
         return station_W
@@ -339,6 +340,18 @@ def tracking_cloud(
     points, idx = points[inside], idx[inside]
     points = points[near[idx[:, 0], idx[:, 1], idx[:, 2]]]
     return voxel_downsample(points, config.tracking_voxel_size_m)
+
+
+def tracking_stride(z_near_m: float, K: np.ndarray, config: PreprocessConfig) -> int:
+    """Pixel stride of the tracking pass: as coarse as still puts
+    ``tracking_samples_per_voxel`` pixels along a voxel edge at the station's nearest depth
+    (1 at 2 m, where a pixel spans 4 mm; 3 at 0.5 m, where it spans 1 mm and the depth noise is
+    16x smaller: the same voxels from 9x fewer pixels)."""
+    if config.tracking_samples_per_voxel <= 0 or config.tracking_voxel_size_m <= 0:
+        return 1
+    footprint_m = max(z_near_m, 1e-3) / K[0, 0]
+    spacing = config.tracking_voxel_size_m / config.tracking_samples_per_voxel
+    return max(1, int(spacing / footprint_m))
 
 
 def _dilate(grid: np.ndarray) -> np.ndarray:
