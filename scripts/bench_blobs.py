@@ -2,10 +2,10 @@
 
     .venv/bin/python scripts/bench_blobs.py [--renders 10] [--poses 200] [--out bench_blobs.json]
 
-* Accuracy on VTK (or, with --renderer gl, GL) renders (drake_dock.rendering.render_frame) at camera-to-panel distances of
-  1 m and 2 m and at the docked pose, noise-free, with the scenario's sensor noise
-  (drake_dock.sensor_noise), and noisy then dimmed to 35 % or blurred (sigma 1.5 px), against
-  the projected fiducial centres: RMS pixel error.
+* Accuracy on VTK renders (GL with --renderer gl; drake_dock.rendering.render_frame) at
+  camera-to-panel distances of 1 m and 2 m and at the docked pose, noise-free, with the
+  scenario's sensor noise (drake_dock.sensor_noise), and noisy then dimmed to 35 % or blurred
+  (sigma 1.5 px), against the projected fiducial centres: RMS pixel error.
 * Ordering over random in-view poses on synthetic projection-based images: wrong / missing.
 * Time of blobs.detect_fiducials per frame on the renders: wall-clock median and p95, and the
   process CPU time (less sensitive to other load on the machine); and the wall-clock median
