@@ -39,14 +39,12 @@ def time_calls(function: Callable[[int], object], repeats: int, warmup: int = 2)
 
 
 def bench_render(scenario, repeats: int = 30) -> dict[str, StageTiming]:
-    """ms per noise-free RGB-D frame (colour + depth) at the scenario's camera and at half size."""
-    from drake_dock.rendering import RgbdRenderer
-
+    """ms per noise-free RGB-D frame (colour + depth) at the scenario's camera and at half size,
+    and with the other render engine when it can run here."""
     results = {}
     for label, factor in (("render", 1.0), ("render_half_resolution", 0.5)):
-        renderer = RgbdRenderer(_with_camera(scenario, scenario.camera.scaled(factor)))
-        poses = _poses_in_view(repeats + 2)
-        results[label] = time_calls(lambda i, r=renderer, p=poses: r.render(*p[i]), repeats)
+        camera = scenario.camera.scaled(factor)
+        results[label] = StageTiming(_render_samples(_with_camera(scenario, camera), repeats))
     if gl_available():
         # The other engine in a fresh process: VTK and GL contexts do not mix in one process
         # (GLX BadAccess after a VTK render).
@@ -58,6 +56,7 @@ def bench_render(scenario, repeats: int = 30) -> dict[str, StageTiming]:
 
 
 def _render_samples(scenario, repeats: int) -> list[float]:
+    """ms per frame of ``repeats`` renders from poses in view of the station."""
     from drake_dock.rendering import RgbdRenderer
 
     renderer = RgbdRenderer(scenario)

@@ -113,17 +113,16 @@ def ensure_renderer(scene_graph: SceneGraph, engine: str = "vtk") -> None:
         from drake_dock.display import ensure_display
 
         ensure_display()
-        params = RenderEngineGlParams()
-        params.lights = lab_lights()
-        scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineGl(params))
-        return
-    params = RenderEngineVtkParams()
+        params, make = RenderEngineGlParams(), MakeRenderEngineGl
+    else:
+        params, make = RenderEngineVtkParams(), MakeRenderEngineVtk
     params.lights = lab_lights()
-    scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
+    scene_graph.AddRenderer(RENDERER_NAME, make(params))
 
 
 def add_rgbd_sensor(builder, plant, scene_graph, base_body, camera: CameraParams) -> RgbdSensor:
-    """Drake RgbdSensor on the robot at X_BO (optical frame of eq. (3.1)), VTK renderer."""
+    """Drake RgbdSensor on the robot at X_BO (optical frame of eq. (3.1)), rendered by
+    ``camera.renderer`` (VTK or GL)."""
     ensure_renderer(scene_graph, camera.renderer)
     color_camera, depth_camera = camera_config(camera).MakeCameras()
     sensor = builder.AddSystem(

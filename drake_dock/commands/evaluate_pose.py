@@ -94,12 +94,18 @@ def run(args: argparse.Namespace) -> int:
 
 def robot_poses_W(scenario) -> list[tuple[float, float, float]]:
     """(x, y, yaw [rad]) in the map of the three evaluation poses."""
+    return [robot_pose_W(scenario, x, y, yaw) for x, y, yaw in POSES_S]
+
+
+def robot_pose_W(scenario, x_S: float, y_S: float, yaw_S_deg: float) -> tuple[float, float, float]:
+    """(x, y, yaw [rad]) in the map of a robot pose given in the station frame."""
     st = scenario.station_pose
     c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
-    return [
-        (st.x + c * x - s * y, st.y + s * x + c * y, st.yaw_rad + math.radians(yaw))
-        for x, y, yaw in POSES_S
-    ]
+    return (
+        st.x + c * x_S - s * y_S,
+        st.y + s * x_S + c * y_S,
+        st.yaw_rad + math.radians(yaw_S_deg),
+    )
 
 
 def pose_errors(X_WS_est: np.ndarray, X_WS_true: np.ndarray) -> tuple[float, float]:
@@ -329,9 +335,9 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
     """Wall-clock seconds of each perception stage on the default view (for benchmarks).
 
     Returns {name: [seconds, ...]} for ``preprocess`` (per 640x480 frame; ``preprocess_near``
-    0.6 m from the station), ``goicp`` (full
-    SO(3)), ``goicp_planar``, ``gicp`` (one update of a tracking sequence from a still robot,
-    small_gicp), ``gicp_open3d`` and ``gicp_moving`` (small_gicp while the robot approaches).
+    0.6 m from the station), ``goicp`` (full SO(3)), ``goicp_planar``, ``gicp`` (one update of
+    a tracking sequence from a still robot, small_gicp), ``gicp_open3d`` and ``gicp_moving``
+    (small_gicp while the robot approaches).
     GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a 1 m translation, so
     that the identity (where its first ICP starts) is no hint; ``goicp_failures`` counts results
     in a wrong basin, more than 10 cm / 15 deg from the truth (before verification, which
@@ -357,9 +363,7 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
         times["preprocess"].append(time.perf_counter() - start)
     # The same 0.6 m from the station, where it fills most of the image (the docking approach).
     st = scenario.station_pose
-    near = render_frame(
-        scenario, (st.x + 0.6 * math.cos(st.yaw_rad), st.y + 0.6 * math.sin(st.yaw_rad), st.yaw_rad)
-    )
+    near = render_frame(scenario, robot_pose_W(scenario, 0.6, 0.0, 0.0))
     X_WO_near = near.X_WO.GetAsMatrix4()
     times["preprocess_near"] = []
     for _ in range(repeats):
@@ -406,15 +410,14 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
             if np.all(np.isfinite(result.X_SW)):
                 X = result.X_SW
             times[key].append(result.runtime_s)
-    times["gicp_moving"] = _moving_tracking_times(scenario, pipeline, pose, repeats, rng)
+    times["gicp_moving"] = _moving_tracking_times(scenario, pipeline, pose, X_SW, repeats, rng)
     return times
 
 
-def _moving_tracking_times(scenario, pipeline, pose, repeats: int, rng) -> list[float]:
+def _moving_tracking_times(scenario, pipeline, pose, X_SW, repeats: int, rng) -> list[float]:
     """GICP tracking updates while the robot approaches: 1 cm closer and 0.3 deg more yaw per
     0.1 s update (0.1 m/s, 3 deg/s, about the closed loop's hybrid phase), fresh noise each, so
     that the visible model is rebuilt as the viewpoint moves (GicpConfig's reuse fraction)."""
-    from drake_dock.geometry import X_WS_from_planar
     from drake_dock.perception.gicp import refine, station_gicp_model
     from drake_dock.rendering import render_frame
     from drake_dock.sensor_noise import add_depth_noise
@@ -423,7 +426,6 @@ def _moving_tracking_times(scenario, pipeline, pose, repeats: int, rng) -> list[
     model = station_gicp_model(
         pipeline.config.gicp.model_spacing_m, pipeline.config.gicp.covariance_neighbours
     )
-    X_SW = np.linalg.inv(X_WS_from_planar(st.x, st.y, st.yaw_rad).GetAsMatrix4())
     toward = np.array([st.x - pose[0], st.y - pose[1]])
     toward /= np.linalg.norm(toward)
     times = []

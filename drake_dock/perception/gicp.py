@@ -96,7 +96,7 @@ class GicpModel:
         from where it was built. What a pinhole camera sees of a rigid object depends on that
         position only, not on the camera's orientation, so yawing in place keeps the model;
         building one costs ~10 ms (normals and covariances of ~9000 points)."""
-        p_SO = (np.linalg.inv(X_WS) @ X_WO)[:3, 3]
+        p_SO = camera_position_S(np.linalg.inv(X_WS), X_WO)
         cached = self._visible_cache
         if cached is not None:
             p_prev, model = cached
@@ -321,17 +321,16 @@ def refine(
         raise ValueError(f"unknown GICP backend {config.backend!r} (small_gicp or open3d)")
     converged, iterations = False, 0
     align = _refine_small_gicp if config.backend == "small_gicp" else _refine_open3d
-    X_SW_start, previous_kind = X_SW.copy(), None
+    X_SW_start = X_SW.copy()
     coarse_rounds = config.tracking_coarse_rounds if tracking else config.coarse_rounds
-    for round_ in _rounds(config, view is not None, coarse_rounds):
+    for index, round_ in enumerate(_rounds(config, view is not None, coarse_rounds)):
         target = model
         if view is not None:
             reuse = config.visible_reuse_distance_fraction
-            after_coarse = previous_kind == "GICP" and round_.kind != "GICP"
-            if after_coarse and _corrected_view(X_SW_start, X_SW, view[0], config):
+            first_fine = coarse_rounds > 0 and index == coarse_rounds
+            if first_fine and _corrected_view(X_SW_start, X_SW, view[0], config):
                 reuse = 0.0  # the coarse round moved the estimate: see it from where it is now
             target = model.visible_model(np.linalg.inv(X_SW), view[0], view[1], reuse)
-        previous_kind = round_.kind
         round_data = data
         if round_.subsample and 0 < config.coarse_data_points < len(data):
             round_data = data[: config.coarse_data_points]
@@ -358,11 +357,16 @@ def refine(
     )
 
 
+def camera_position_S(X_SW: np.ndarray, X_WO: np.ndarray) -> np.ndarray:
+    """The camera's position in the station frame, for the estimate X_SW: what decides which of
+    the station a pinhole camera sees."""
+    return (X_SW @ X_WO)[:3, 3]
+
+
 def _corrected_view(X_SW_a, X_SW_b, X_WO, config: GicpConfig) -> bool:
     """Whether the camera's position in the station frame differs between the estimates X_SW_a
     and X_SW_b by more than ``visible_rebuild_correction_fraction`` of its distance."""
-    p_a = (X_SW_a @ X_WO)[:3, 3]
-    p_b = (X_SW_b @ X_WO)[:3, 3]
+    p_a, p_b = camera_position_S(X_SW_a, X_WO), camera_position_S(X_SW_b, X_WO)
     limit = config.visible_rebuild_correction_fraction * np.linalg.norm(p_b)
     return bool(np.linalg.norm(p_a - p_b) > limit)
 
