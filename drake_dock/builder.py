@@ -110,9 +110,10 @@ def build_diagram(
     systems["camera_pose"] = camera_pose
 
     if robot is not None:
-        to_cloud = builder.AddSystem(
-            DepthImageToPointCloud(robot.sensor.default_depth_render_camera().core().intrinsics())
-        )
+        from drake_dock.sim_io import camera_config
+
+        depth_camera = camera_config(scenario.camera).MakeCameras()[1]
+        to_cloud = builder.AddSystem(DepthImageToPointCloud(depth_camera.core().intrinsics()))
         to_cloud.set_name("depth_to_point_cloud")
         builder.Connect(ports.depth_image, to_cloud.depth_image_input_port())
         builder.Connect(camera_pose.GetOutputPort("X_WO"), to_cloud.camera_pose_input_port())

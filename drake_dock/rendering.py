@@ -30,29 +30,56 @@ class RenderedFrame:
 
 
 class RgbdRenderer:
-    """Renders frames of one scene (station pose and camera fixed) from any robot pose."""
+    """Renders frames of one scene (station pose and camera fixed) from any robot pose.
+
+    The scene is a diagram of its own: the plant with the lab, the station and the free-flyer on
+    its PlanarJoint, a SceneGraph with the camera's render engine and a Drake RgbdSensor at X_BO.
+    Only the robot's pose changes between frames. The simulated camera (SampledRgbdCamera) renders
+    through one of these, so that a frame can be drawn after the simulation moved on.
+    """
 
     def __init__(self, scenario: Scenario):
-        from drake_dock.sim_io import add_simulated_robot
+        from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+
+        from drake_dock.sim_io import add_free_flyer, add_lab_and_station, add_rgbd_sensor
 
         builder = DiagramBuilder()
-        self._robot = add_simulated_robot(builder, scenario)
-        builder.ExportInput(self._robot.ports.thrust_command, "thrust_command")
+        plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
+        add_lab_and_station(plant, scenario)
+        _, base, self._joint = add_free_flyer(plant)
+        plant.Finalize()
+        self._sensor = add_rgbd_sensor(builder, plant, scene_graph, base, scenario.camera)
         self._diagram = builder.Build()
         self._context = self._diagram.CreateDefaultContext()
-        self._diagram.get_input_port(0).FixValue(self._context, np.zeros(4))
-        self._plant_context = self._robot.plant.GetMyMutableContextFromRoot(self._context)
-        self._sensor_context = self._robot.sensor.GetMyContextFromRoot(self._context)
+        self._plant_context = plant.GetMyMutableContextFromRoot(self._context)
+        self._sensor_context = self._sensor.GetMyContextFromRoot(self._context)
+        self._pose = None
         self._K = scenario.camera.intrinsics()
+
+    def _set_pose(self, x: float, y: float, yaw: float) -> None:
+        pose = (float(x), float(y), float(yaw))
+        if pose != self._pose:  # setting the same pose again would discard the cached images
+            self._joint.set_translation(self._plant_context, pose[:2])
+            self._joint.set_rotation(self._plant_context, pose[2])
+            self._pose = pose
+
+    def color_rgba(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Colour image (H, W, 4) uint8 RGBA from the robot pose; a view, valid until the next
+        call."""
+        self._set_pose(x, y, yaw)
+        return self._sensor.color_image_output_port().Eval(self._sensor_context).data
+
+    def depth(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Depth image (H, W, 1) float32 [m] from the robot pose; a view, valid until the next
+        call."""
+        self._set_pose(x, y, yaw)
+        return self._sensor.depth_image_32F_output_port().Eval(self._sensor_context).data
 
     def render(self, x: float, y: float, yaw: float) -> RenderedFrame:
         from drake_dock.perception.features import X_WO_from_robot_pose
-        from drake_dock.sim_io import set_robot_pose
 
-        set_robot_pose(self._robot, self._plant_context, x, y, yaw)
-        sensor = self._robot.sensor
-        color = sensor.color_image_output_port().Eval(self._sensor_context).data[..., :3].copy()
-        depth = sensor.depth_image_32F_output_port().Eval(self._sensor_context).data[..., 0].copy()
+        color = self.color_rgba(x, y, yaw)[..., :3].copy()
+        depth = self.depth(x, y, yaw)[..., 0].copy()
         return RenderedFrame(
             color=color, depth=depth, X_WO=X_WO_from_robot_pose((x, y, yaw)), K=self._K.copy()
         )

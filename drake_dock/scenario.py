@@ -212,6 +212,13 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         fail("camera", "width and height must be at least 16 px")
     if scenario.camera.renderer not in ("vtk", "gl"):
         fail("camera.renderer", f"{scenario.camera.renderer!r} is not vtk or gl")
+    blobs = scenario.blobs
+    if blobs.period_s <= 0 or not 0.0 <= blobs.offset_s < blobs.period_s:
+        fail(
+            "blobs",
+            f"need period_s > 0 and 0 <= offset_s < period_s, got {blobs.period_s}, "
+            f"{blobs.offset_s}",
+        )
     if scenario.vehicle.mass_kg <= 0 or min(scenario.vehicle.inertia_kg_m2) <= 0:
         fail("vehicle", "mass and inertia must be positive")
     if len(scenario.vehicle.inertia_kg_m2) != 3:

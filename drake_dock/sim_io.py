@@ -1,5 +1,5 @@
 """The simulated robot side: MultibodyPlant free-flyer on a PlanarJoint, station and lab models,
-thruster allocation, RgbdSensor (VTK) and sensor noise. Offers :class:`RobotIoPorts`."""
+thruster allocation and the RGB-D camera with sensor noise. Offers :class:`RobotIoPorts`."""
 
 from dataclasses import dataclass
 
@@ -28,7 +28,7 @@ from drake_dock.io_ports import RobotIoPorts
 from drake_dock.paths import MODELS_DIR
 from drake_dock.scenario import CameraParams, Scenario
 from drake_dock.systems.docking_contact import DockingContact
-from drake_dock.systems.sensor_noise import SensorNoise
+from drake_dock.systems.rgbd_camera import SampledRgbdCamera
 from drake_dock.systems.thruster_allocation import ThrusterAllocation
 
 RENDERER_NAME = "vtk"
@@ -41,8 +41,8 @@ class SimulatedRobot:
     ports: RobotIoPorts
     plant: MultibodyPlant
     scene_graph: SceneGraph
-    sensor: RgbdSensor
-    noise: SensorNoise
+    # The camera (None without one): its color_image / depth_image outputs are the noisy frames.
+    camera: SampledRgbdCamera | None
     allocation: ThrusterAllocation
     planar_joint: PlanarJoint
 
@@ -141,9 +141,11 @@ def add_rgbd_sensor(builder, plant, scene_graph, base_body, camera: CameraParams
 def add_simulated_robot(
     builder: DiagramBuilder, scenario: Scenario, *, with_camera: bool = True
 ) -> SimulatedRobot:
-    """Plant, scene graph, thruster allocation, camera and noise: the simulated robot side.
+    """Plant, scene graph, thruster allocation and the noisy camera: the simulated robot side.
 
-    ``with_camera=False`` leaves out the sensor (plant-only tests); then the image ports are None.
+    The camera renders its own copy of the scene (rendering.RgbdRenderer), so this scene graph
+    has no render engine. ``with_camera=False`` leaves out the camera (plant-only tests); then
+    the image ports are None.
     """
     plant_config = MultibodyPlantConfig(time_step=scenario.simulation.plant_time_step_s)
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
@@ -182,24 +184,31 @@ def add_simulated_robot(
             depth_image=None,
             thrust_command=allocation.GetInputPort("thrust_command"),
         )
-        return SimulatedRobot(ports, plant, scene_graph, None, None, allocation, joint)
-    sensor = add_rgbd_sensor(builder, plant, scene_graph, base, scenario.camera)
+        return SimulatedRobot(ports, plant, scene_graph, None, allocation, joint)
+    from drake_dock.rendering import RgbdRenderer
+
     cam = scenario.camera
-    noise = builder.AddSystem(
-        SensorNoise(cam.width, cam.height, cam.rate_hz, scenario.noise, scenario.seed)
+    camera = builder.AddSystem(
+        SampledRgbdCamera(
+            cam.width,
+            cam.height,
+            cam.rate_hz,
+            scenario.noise,
+            scenario.seed,
+            RgbdRenderer(scenario),
+        )
     )
-    noise.set_name("sensor_noise")
-    builder.Connect(sensor.color_image_output_port(), noise.GetInputPort("color_image"))
-    builder.Connect(sensor.depth_image_32F_output_port(), noise.GetInputPort("depth_image"))
+    camera.set_name("rgbd_camera")
+    builder.Connect(plant.get_state_output_port(robot), camera.GetInputPort("robot_state"))
 
     ports = RobotIoPorts(
         robot_state=plant.get_state_output_port(robot),
-        color_image=noise.GetOutputPort("color_image"),
-        depth_image=noise.GetOutputPort("depth_image"),
+        color_image=camera.GetOutputPort("color_image"),
+        depth_image=camera.GetOutputPort("depth_image"),
         thrust_command=allocation.GetInputPort("thrust_command"),
         data_age=None,
     )
-    return SimulatedRobot(ports, plant, scene_graph, sensor, noise, allocation, joint)
+    return SimulatedRobot(ports, plant, scene_graph, camera, allocation, joint)
 
 
 def set_robot_pose(

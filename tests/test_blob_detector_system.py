@@ -119,7 +119,7 @@ def test_a_wrong_pose_estimate_invalidates_inconsistent_features():
 def test_periodic_update_in_a_simulator():
     pose = robot_pose_in_front(1.2, -0.05)
     frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
-    config = BlobDetectorConfig(period_s=0.05)
+    config = BlobDetectorConfig(period_s=0.05, offset_s=0.01)  # updates at 0.01, 0.06, 0.11
     system = BlobDetector(K, config)
     simulator = Simulator(system)
     context = simulator.get_mutable_context()
@@ -129,7 +129,7 @@ def test_periodic_update_in_a_simulator():
     system.GetInputPort("robot_state").FixValue(context, np.concatenate([pose, np.zeros(3)]))
     simulator.AdvanceTo(0.12)
     out = outputs(system, context)
-    assert out["timestamp"][0] == pytest.approx(0.10)
+    assert out["timestamp"][0] == pytest.approx(0.11)
     assert np.all(out["valid"] == 1)
     np.testing.assert_allclose(out["features_px"].reshape(-1, 2), frame.s_true_px, atol=0.5)
 

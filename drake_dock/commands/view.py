@@ -63,9 +63,9 @@ def view(scenario, out: Path, duration_s: float = 6.0) -> list[Path]:
 
     context = simulator.get_context()
     robot = built.robot
-    noise_context = robot.noise.GetMyContextFromRoot(context)
-    color = robot.noise.GetOutputPort("color_image").Eval(noise_context).data
-    depth = robot.noise.GetOutputPort("depth_image").Eval(noise_context).data
+    camera_context = robot.camera.GetMyContextFromRoot(context)
+    color = robot.camera.GetOutputPort("color_image").Eval(camera_context).data
+    depth = robot.camera.GetOutputPort("depth_image").Eval(camera_context).data
     cloud_system = built.systems["depth_to_point_cloud"]
     cloud = cloud_system.point_cloud_output_port().Eval(cloud_system.GetMyContextFromRoot(context))
 

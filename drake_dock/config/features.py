@@ -7,8 +7,16 @@ from dataclasses import dataclass
 class BlobDetectorConfig:
     """Blob detector parameters. Every field: meaning and units."""
 
-    # Period of the detector update [s] (the thesis ran it at 30 Hz).
-    period_s: float = 1.0 / 30.0
+    # Period of the detector update [s]. The thesis ran it at 30 Hz; its only consumers, the
+    # supervisor, the scheduler and the MPVS controller, read it at their 15 Hz, so it runs at
+    # that rate, between two control updates (the default offset assumes ControlConfig's 1/15 s
+    # period). Colour frames it does not read are never rendered (SampledRgbdCamera).
+    period_s: float = 1.0 / 15.0
+    # Offset of the updates after the multiples of period_s [s]: half a control period plus 1 ms,
+    # so each update reads the camera frame taken 1 ms earlier together with the robot state of
+    # (almost) the same instant, and the controller gets features 32 ms old (with 30 Hz updates at
+    # offset 0: the previous frame, 33-67 ms old).
+    offset_s: float = 1.0 / 30.0 + 0.001
     # Dark threshold as a fraction of the bright reference level (HSV value channel) [-]; pixels
     # darker than this fraction of the reference are candidate fiducial ink.
     dark_fraction: float = 0.45

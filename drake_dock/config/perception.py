@@ -207,9 +207,9 @@ class PerceptionConfig:
     # Period at which the initializer checks whether a (re-)initialisation is needed [s].
     initializer_period_s: float = 0.5
     # Offset of both updates after the multiples of their periods [s]: just after the camera's
-    # frame (SensorNoise samples at multiples of 1/rate), so that the depth image and the robot
-    # state read together are from the same instant, not 1/rate apart (at 0.3 rad/s of yaw a
-    # 33 ms lag moves the station 2 cm sideways at 2 m).
+    # frame (SampledRgbdCamera takes frames at multiples of 1/rate), so that the depth image and
+    # the robot state read together are from the same instant, not 1/rate apart (at 0.3 rad/s of
+    # yaw a 33 ms lag moves the station 2 cm sideways at 2 m).
     update_offset_s: float = 0.001
     # Spacing of the station's model cloud sampled from its CAD boxes [m].
     model_spacing_m: float = 0.01

@@ -25,7 +25,8 @@ def valid_station_pose(estimate) -> RigidTransform | None:
 
 
 class BlobDetector(LeafSystem):
-    """Blob fiducial detector (thesis 6.2.2) at a fixed rate (BlobDetectorConfig.period_s).
+    """Blob fiducial detector (thesis 6.2.2) at a fixed rate (BlobDetectorConfig.period_s and
+    offset_s).
 
     .. pydrake_system::
 
@@ -35,7 +36,7 @@ class BlobDetector(LeafSystem):
         - depth_image (ImageDepth32F, metres)
         - robot_state (6: x, y, yaw, vx, vy, omega; map frame)
         - station_pose_estimate (abstract, optional: object with X_WS and valid, or None)
-        - image_time (1, optional: time [s] the images were taken, e.g. SensorNoise.frame_time)
+        - image_time (1, optional: time [s] the images were taken, e.g. the camera's frame_time)
         output_ports:
         - features_px (8: u1, v1, ..., u4, v4 [px], in the order of s_star)
         - features_normalized (8: x1, y1, ... = ((u - cx)/fx, (v - cy)/fy))
@@ -83,7 +84,7 @@ class BlobDetector(LeafSystem):
             self._groups[name] = index
             self.DeclareStateOutputPort(name, index)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=self._config.period_s, offset_sec=0.0, update=self._update
+            period_sec=self._config.period_s, offset_sec=self._config.offset_s, update=self._update
         )
         # The same update on demand (CalcForcedDiscreteVariableUpdate), e.g. for tests.
         self.DeclareForcedDiscreteUpdateEvent(self._update)

@@ -41,6 +41,10 @@ class PointCloudPreprocessor(LeafSystem):
         self._K = np.asarray(K, dtype=float).copy()
         self._config = config or PreprocessConfig()
         self._seed = int(seed)
+        # Open3D's import takes ~1 s (its visualisation module loads dash): pay it while the
+        # diagram is built, not inside the first simulated update.
+        import open3d  # noqa: F401
+
         self._depth = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F())
         )
