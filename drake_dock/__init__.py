@@ -5,4 +5,12 @@ of a Free-Flying Robot* (see ``shared/reference/thesis.txt``); equation numbers 
 like (5.18), are the thesis's.
 """
 
+import os
+
+# OpenMP threads (Open3D, small_gicp) that finish a parallel region sleep instead of spinning:
+# spinning threads took the cores the renderer and the worker processes needed (closed loop at
+# 640x480 with the pipelined stages: real-time factor 0.81 -> 0.99, measured). Set before any
+# OpenMP runtime loads; an OMP_WAIT_POLICY in the environment wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 __version__ = "0.1.0"

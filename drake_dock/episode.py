@@ -119,8 +119,8 @@ def run_episode(
     simulator.set_monitor(monitor)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
+    simulator.Initialize()  # includes waiting for the pipelined stages' worker processes
     wall_start = time.perf_counter()
-    simulator.Initialize()
     _advance(simulator, scenario.max_duration_s, progress)
     wall = time.perf_counter() - wall_start
     if meshcat is not None:

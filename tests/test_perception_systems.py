@@ -132,7 +132,6 @@ def test_bad_perception_config_fails_at_construction():
     import dataclasses
 
     from drake_dock.config.perception import PerceptionConfig, perception_config_problems
-    from drake_dock.perception.gicp import station_gicp_model
     from drake_dock.systems.gicp_tracker import GicpTracker
 
     config = PerceptionConfig()
@@ -143,4 +142,4 @@ def test_bad_perception_config_fails_at_construction():
     assert any("gicp.backend" in p for p in problems)
     assert any("trim_fraction" in p for p in problems)
     with pytest.raises(ValueError, match="gicp.backend"):
-        GicpTracker(station_gicp_model(0.02), Scenario().camera.intrinsics(), config)
+        GicpTracker(Scenario().camera.intrinsics(), config)

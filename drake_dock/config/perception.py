@@ -211,6 +211,11 @@ class PerceptionConfig:
     # the robot state read together are from the same instant, not 1/rate apart (at 0.3 rad/s of
     # yaw a 33 ms lag moves the station 2 cm sideways at 2 m).
     update_offset_s: float = 0.001
+    # Run the point-cloud pipeline and GICP in worker processes, each one tracking period
+    # behind (PipelinedPointCloudPreprocessor; GicpTracker applies a refinement at the update
+    # after the one that started it): they then run on the second core beside the renderer and
+    # the controller. Clouds and refinements are the same, 0.2 s later; the station does not move.
+    pipelined: bool = True
     # Spacing of the station's model cloud sampled from its CAD boxes [m].
     model_spacing_m: float = 0.01
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)

@@ -33,6 +33,7 @@ points within ``inlier_distance_m`` of the model, inlier RMSE = RMS of those dis
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -266,6 +267,29 @@ def station_gicp_model(spacing_m: float = 0.004, covariance_neighbours: int = 10
     """The station's registration cloud with outward normals, for :func:`refine`."""
     points, normals = station_registration_cloud(spacing_m)
     return GicpModel(points, covariance_neighbours, normals)
+
+
+@functools.lru_cache(maxsize=2)
+def station_gicp_model_cached(spacing_m: float, covariance_neighbours: int) -> GicpModel:
+    """:func:`station_gicp_model`, built once per process and parameters (it holds the visible-model
+    cache, so every caller in a process shares it)."""
+    return station_gicp_model(spacing_m, covariance_neighbours)
+
+
+def refine_against_station(
+    spacing_m: float,
+    covariance_neighbours: int,
+    config: GicpConfig,
+    K: np.ndarray,
+    data_W: np.ndarray,
+    X_SW_init: np.ndarray,
+    X_WO: np.ndarray,
+    tracking: bool,
+) -> GicpResult:
+    """:func:`refine` against the station model of these parameters, seen from camera X_WO with
+    intrinsics K: the picklable form the pipelined tracker hands to its worker process."""
+    model = station_gicp_model_cached(spacing_m, covariance_neighbours)
+    return refine(data_W, model, X_SW_init, config, (X_WO, K), tracking)
 
 
 def alignment_quality(

@@ -20,6 +20,7 @@ the first GICP result after an initialisation.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -28,7 +29,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from drake_dock.config.perception import PerceptionConfig, perception_config_problems
-from drake_dock.perception.gicp import GicpModel, refine
+from drake_dock.perception.gicp import refine, refine_against_station, station_gicp_model_cached
 from drake_dock.perception.pose_estimate import StationPoseEstimate
 from drake_dock.perception.preprocess import StationCloud
 
@@ -48,6 +49,23 @@ class TrackerState:
     # Whether the estimate already holds a GICP result (the filter starts from the first one,
     # not from the coarser GO-ICP pose).
     filtering: bool = False
+    # Timestamp of the last station cloud refined against [s] (a cloud is refined once).
+    last_cloud_s: float = -math.inf
+    # Pipelined: the refinement handed to the worker and not applied yet.
+    pending: RefineRequest | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineRequest:
+    """What a refinement started from: when, on which cloud, from which estimate."""
+
+    # Time of the update that started it [s]; the result counts as of this time.
+    t: float
+    cloud_timestamp_s: float
+    # The estimate X_WS (4x4) it started from.
+    X_WS_prev: np.ndarray
+    # Whether that estimate already held a GICP result (tracking refinement, filtered).
+    tracking: bool
 
 
 def blend_poses(X_a: np.ndarray, X_b: np.ndarray, alpha: float) -> np.ndarray:
@@ -99,12 +117,29 @@ class GicpTracker(LeafSystem):
         - station_pose_estimate (StationPoseEstimate, source "gicp" or "goicp")
     """
 
-    def __init__(self, model: GicpModel, K: np.ndarray, config: PerceptionConfig | None = None):
+    def __init__(self, K: np.ndarray, config: PerceptionConfig | None = None):
         super().__init__()
         self._config = config or PerceptionConfig()
         _check(self._config)
-        self._model = model
         self._K = np.asarray(K, dtype=float).copy()
+        g = self._config.gicp
+        self._model = functools.partial(
+            station_gicp_model_cached, g.model_spacing_m, g.covariance_neighbours
+        )
+        self._worker = None
+        if self._config.pipelined:
+            from drake_dock.worker_process import WorkerProcess
+
+            # The warm-up builds the model and compiles the kernels before the first update.
+            self._worker = WorkerProcess(
+                functools.partial(
+                    refine_against_station, g.model_spacing_m, g.covariance_neighbours, g, self._K
+                ),
+                warm_up_args=_warm_up_refinement(g.model_spacing_m),
+                niceness=10,
+            )
+        else:
+            self._model()  # built now, not in the first update
         self._cloud = self.DeclareAbstractInputPort(
             "station_cloud", AbstractValue.Make(StationCloud())
         )
@@ -116,6 +151,8 @@ class GicpTracker(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period, self._config.update_offset_s, self._update
         )
+        if self._worker is not None:
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclareAbstractOutputPort(
             "station_pose_estimate",
             lambda: AbstractValue.Make(StationPoseEstimate()),
@@ -125,6 +162,12 @@ class GicpTracker(LeafSystem):
 
     def _output(self, context, output):
         output.set_value(context.get_abstract_state(self._state).get_value().estimate)
+
+    def _initialize(self, context, state):
+        """Wait for the worker; forget a refinement of an earlier simulation still in flight."""
+        self._worker.wait_ready()
+        while self._worker.in_flight:
+            self._worker.collect()
 
     def _update(self, context, state):
         old: TrackerState = context.get_abstract_state(self._state).get_value()
@@ -137,67 +180,83 @@ class GicpTracker(LeafSystem):
             new.filtering = False
             new.bad_updates = 0
             new.last_good_s = t
-        if new.adopted_id == 0:
+            new.pending = self._drop_pending(new.pending)  # it started from the old estimate
+        if new.adopted_id == 0 or new.estimate.lost:
+            # Nothing to track yet, or waiting for a re-initialisation.
+            new.pending = self._drop_pending(new.pending)
             state.get_mutable_abstract_state(self._state).set_value(new)
-            return  # nothing to track yet
-        if new.estimate.lost:
-            state.get_mutable_abstract_state(self._state).set_value(new)
-            return  # waiting for a re-initialisation
+            return
+        if new.pending is not None:  # pipelined: the refinement handed over last update
+            self._apply(new, self._worker.collect(), new.pending)
+            new.pending = None
         cloud = self._cloud.Eval(context)
-        g = self._config.gicp
-        note = ""
-        good = False
-        if cloud.valid:
-            X_WS_prev = new.estimate.X_WS.GetAsMatrix4()
-            result = refine(
-                cloud.tracking_points_W,
-                self._model,
-                np.linalg.inv(X_WS_prev),
-                g,
-                view=(cloud.X_WO, self._K),
-                tracking=new.filtering,
+        if not cloud.valid:
+            self._count_bad(new, f"no station cloud: {cloud.reason}")
+        elif cloud.timestamp_s != old.last_cloud_s:
+            request = RefineRequest(
+                t, cloud.timestamp_s, new.estimate.X_WS.GetAsMatrix4(), new.filtering
             )
-            new.last_runtime_s = result.runtime_s
-            X_WS = np.linalg.inv(result.X_SW)
-            if result.fitness < g.min_fitness:
-                note = f"fitness {result.fitness:.2f} < {g.min_fitness:.2f}"
-            elif not plausible_motion(
-                X_WS_prev,
-                X_WS,
-                t - new.last_good_s,
-                g.max_speed_m_s,
-                g.max_yaw_rate_deg_s,
-                self._config.tracking_period_s,
-            ):
-                note = "implausible jump"
+            args = (cloud.tracking_points_W, np.linalg.inv(request.X_WS_prev), cloud.X_WO)
+            new.last_cloud_s = cloud.timestamp_s
+            if self._worker is None:
+                self._apply(new, self._refine(*args, request.tracking), request)
             else:
-                good = True
-                if new.filtering:
-                    alpha = smoothing_weight(t - new.last_good_s, g.smoothing_time_constant_s)
-                    X_WS = blend_poses(X_WS_prev, X_WS, alpha)
-                new.filtering = True
-                new.estimate = dataclasses.replace(
-                    new.estimate,
-                    X_WS=RigidTransform(X_WS),
-                    fitness=result.fitness,
-                    inlier_rmse_m=result.inlier_rmse_m,
-                    converged=result.converged,
-                    valid=True,
-                    timestamp_s=cloud.timestamp_s,
-                    source="gicp",
-                    lost=False,
-                    note="",
-                )
-        else:
-            note = f"no station cloud: {cloud.reason}"
-        if good:
-            new.bad_updates = 0
-            new.last_good_s = t
-        else:
-            new.bad_updates += 1
-            lost = new.bad_updates >= g.max_bad_updates
-            new.estimate = dataclasses.replace(new.estimate, valid=not lost, lost=lost, note=note)
+                self._worker.submit(*args, request.tracking)
+                new.pending = request
         state.get_mutable_abstract_state(self._state).set_value(new)
+
+    def _refine(self, points_W, X_SW_init, X_WO, tracking: bool):
+        return refine(
+            points_W, self._model(), X_SW_init, self._config.gicp, (X_WO, self._K), tracking
+        )
+
+    def _drop_pending(self, pending):
+        if pending is not None:
+            self._worker.collect()
+        return None
+
+    def _apply(self, new: TrackerState, result, request: RefineRequest) -> None:
+        """Accept or reject the refinement of ``request`` (5.2.2 loss detection) into ``new``."""
+        g = self._config.gicp
+        new.last_runtime_s = result.runtime_s
+        X_WS = np.linalg.inv(result.X_SW)
+        t = request.t
+        if result.fitness < g.min_fitness:
+            self._count_bad(new, f"fitness {result.fitness:.2f} < {g.min_fitness:.2f}")
+            return
+        if not plausible_motion(
+            request.X_WS_prev,
+            X_WS,
+            t - new.last_good_s,
+            g.max_speed_m_s,
+            g.max_yaw_rate_deg_s,
+            self._config.tracking_period_s,
+        ):
+            self._count_bad(new, "implausible jump")
+            return
+        if request.tracking:
+            alpha = smoothing_weight(t - new.last_good_s, g.smoothing_time_constant_s)
+            X_WS = blend_poses(new.estimate.X_WS.GetAsMatrix4(), X_WS, alpha)
+        new.filtering = True
+        new.estimate = dataclasses.replace(
+            new.estimate,
+            X_WS=RigidTransform(X_WS),
+            fitness=result.fitness,
+            inlier_rmse_m=result.inlier_rmse_m,
+            converged=result.converged,
+            valid=True,
+            timestamp_s=request.cloud_timestamp_s,
+            source="gicp",
+            lost=False,
+            note="",
+        )
+        new.bad_updates = 0
+        new.last_good_s = t
+
+    def _count_bad(self, new: TrackerState, note: str) -> None:
+        new.bad_updates += 1
+        lost = new.bad_updates >= self._config.gicp.max_bad_updates
+        new.estimate = dataclasses.replace(new.estimate, valid=not lost, lost=lost, note=note)
 
     def last_runtime_s(self, root_context) -> float:
         """GICP wall-clock time of the latest update [s]."""
@@ -208,7 +267,8 @@ class GicpTracker(LeafSystem):
 def add_station_pose_estimator(
     builder, scenario, depth_image_port, robot_state_port, systems: dict | None = None
 ):
-    """Add PointCloudPreprocessor -> GoIcpInitializer <-> GicpTracker to ``builder``.
+    """Add PointCloudPreprocessor (or its pipelined variant, perception.pipelined_preprocessing)
+    -> GoIcpInitializer <-> GicpTracker to ``builder``.
 
     ``depth_image_port`` (ImageDepth32F) and ``robot_state_port`` (6) are output ports in the
     builder. Returns (station_pose_estimate port, station_cloud port, initializer); the
@@ -216,7 +276,7 @@ def add_station_pose_estimator(
     ``point_cloud_preprocessor``, ``goicp_initializer`` and ``gicp_tracker`` (and stored in
     ``systems`` if given).
     """
-    from drake_dock.perception.gicp import station_gicp_model, station_registration_cloud
+    from drake_dock.perception.gicp import station_registration_cloud
     from drake_dock.systems.goicp_initializer import GoIcpInitializer
     from drake_dock.systems.point_cloud_preprocessor import PointCloudPreprocessor
 
@@ -225,17 +285,25 @@ def add_station_pose_estimator(
     preprocess = config.preprocess
     if config.voxel_size_m != PerceptionConfig().voxel_size_m:
         preprocess = dataclasses.replace(preprocess, voxel_size_m=config.voxel_size_m)
-    preprocessor = builder.AddSystem(PointCloudPreprocessor(K, preprocess, scenario.seed))
+    if config.pipelined:
+        from drake_dock.systems.pipelined_preprocessor import PipelinedPointCloudPreprocessor
+
+        preprocessor = PipelinedPointCloudPreprocessor(
+            K,
+            scenario.camera.width,
+            scenario.camera.height,
+            preprocess,
+            scenario.seed,
+            config.tracking_period_s,
+            0.5 * config.update_offset_s,
+        )
+    else:
+        preprocessor = PointCloudPreprocessor(K, preprocess, scenario.seed)
+    preprocessor = builder.AddSystem(preprocessor)
     initializer = builder.AddSystem(
         GoIcpInitializer(station_registration_cloud(config.model_spacing_m)[0], config)
     )
-    tracker = builder.AddSystem(
-        GicpTracker(
-            station_gicp_model(config.gicp.model_spacing_m, config.gicp.covariance_neighbours),
-            K,
-            config,
-        )
-    )
+    tracker = builder.AddSystem(GicpTracker(K, config))
     for system, name in (
         (preprocessor, "point_cloud_preprocessor"),
         (initializer, "goicp_initializer"),
@@ -253,6 +321,16 @@ def add_station_pose_estimator(
     estimate = tracker.GetOutputPort("station_pose_estimate")
     builder.Connect(estimate, initializer.GetInputPort("tracking_status"))
     return estimate, cloud, initializer
+
+
+def _warm_up_refinement(spacing_m: float) -> tuple:
+    """Arguments of one refinement (the station's own cloud, seen from 1.5 m in front) that
+    builds the model and compiles the kernels in the worker."""
+    from drake_dock.perception.features import X_WO_from_robot_pose
+    from drake_dock.perception.gicp import station_registration_cloud
+
+    points = station_registration_cloud(max(spacing_m, 0.01))[0]
+    return points, np.eye(4), X_WO_from_robot_pose((1.5, 0.0, 0.0)).GetAsMatrix4(), False
 
 
 def _check(config: PerceptionConfig) -> None:

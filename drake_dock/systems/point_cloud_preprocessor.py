@@ -54,18 +54,31 @@ class PointCloudPreprocessor(LeafSystem):
         )
 
     def _calc(self, context, output):
-        t = context.get_time()
-        x6 = self._state.Eval(context)
-        X_WO = X_WO_from_robot_state(x6)
-        try:
-            image = self._depth.Eval(context)
-            depth = np.asarray(image.data)
-            cloud = preprocess_depth(depth, self._K, X_WO, self._config, t, self._seed)
-        except Exception as error:  # never stop the simulator on a bad frame
-            cloud = StationCloud(
-                timestamp_s=t,
-                reason=f"preprocessing failed: {error}",
-                X_WO=X_WO,
-                camera_position_W=X_WO[:3, 3].copy(),
+        output.set_value(
+            preprocess_frame(
+                self._depth.Eval(context),
+                self._state.Eval(context),
+                context.get_time(),
+                K=self._K,
+                config=self._config,
+                seed=self._seed,
             )
-        output.set_value(cloud)
+        )
+
+
+def preprocess_frame(
+    depth_image, x6: np.ndarray, t: float, *, K: np.ndarray, config: PreprocessConfig, seed: int
+) -> StationCloud:
+    """The station cloud of one depth frame (ImageDepth32F or (H, W[, 1]) array [m]) taken at
+    robot state ``x6``; a failure gives an invalid cloud with the reason, never an exception."""
+    X_WO = X_WO_from_robot_state(x6)
+    try:
+        depth = np.asarray(getattr(depth_image, "data", depth_image))
+        return preprocess_depth(depth, K, X_WO, config, t, seed)
+    except Exception as error:  # never stop the simulator on a bad frame
+        return StationCloud(
+            timestamp_s=t,
+            reason=f"preprocessing failed: {error}",
+            X_WO=X_WO,
+            camera_position_W=X_WO[:3, 3].copy(),
+        )
