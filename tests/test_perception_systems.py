@@ -74,8 +74,9 @@ class _Frames(LeafSystem):
         output.set_value(self._empty if self._gap[0] <= t < self._gap[1] else self._good)
 
 
-def _estimator(depth, **gap):
+def _estimator(depth, pipelined=True, **gap):
     scenario = Scenario()
+    scenario.perception.pipelined = pipelined
     builder = DiagramBuilder()
     frames = builder.AddSystem(_Frames(depth, **gap))
     state = builder.AddSystem(ConstantVectorSource(np.r_[POSE, 0, 0, 0]))
@@ -94,8 +95,9 @@ def _errors(estimate: StationPoseEstimate):
     return np.linalg.norm(X[:3, 3]), math.degrees(Rotation.from_matrix(X[:3, :3]).magnitude())
 
 
-def test_initialises_then_tracks(noisy_depth):
-    diagram, simulator, initializer, systems = _estimator(noisy_depth)
+@pytest.mark.parametrize("pipelined", [True, False])
+def test_initialises_then_tracks(noisy_depth, pipelined):
+    diagram, simulator, initializer, systems = _estimator(noisy_depth, pipelined)
     context = simulator.get_mutable_context()
     port = diagram.GetOutputPort("station_pose_estimate")
     simulator.Initialize()
@@ -112,8 +114,11 @@ def test_initialises_then_tracks(noisy_depth):
     assert set(systems) == {"point_cloud_preprocessor", "goicp_initializer", "gicp_tracker"}
 
 
-def test_loss_requests_reinitialisation(noisy_depth):
-    diagram, simulator, initializer, _ = _estimator(noisy_depth, gap_start=0.6, gap_end=1.3)
+@pytest.mark.parametrize("pipelined", [True, False])
+def test_loss_requests_reinitialisation(noisy_depth, pipelined):
+    diagram, simulator, initializer, _ = _estimator(
+        noisy_depth, pipelined, gap_start=0.6, gap_end=1.3
+    )
     context = simulator.get_mutable_context()
     port = diagram.GetOutputPort("station_pose_estimate")
     simulator.AdvanceTo(0.55)
@@ -126,6 +131,67 @@ def test_loss_requests_reinitialisation(noisy_depth):
     assert again.valid and not again.lost and again.initialization_id == 2
     position, angle = _errors(again)
     assert position < 0.01 and angle < 0.5
+
+
+class _CloudSequence(LeafSystem):
+    """Station cloud k during tracking period k (k = floor(t / 0.1), the last one after)."""
+
+    def __init__(self, clouds):
+        super().__init__()
+        self._clouds = clouds
+        self.DeclareAbstractOutputPort(
+            "station_cloud", lambda: AbstractValue.Make(clouds[0]), self._calc
+        )
+
+    def _calc(self, context, output):
+        k = min(int(context.get_time() / 0.1), len(self._clouds) - 1)
+        output.set_value(self._clouds[k])
+
+
+def _tracked_poses(clouds, initial, pipelined: bool, ticks: int):
+    """X_WS of the GicpTracker after each of its updates, fed ``clouds`` and one initial pose."""
+    from pydrake.systems.primitives import ConstantValueSource
+
+    from drake_dock.systems.gicp_tracker import GicpTracker
+
+    scenario = Scenario()
+    scenario.perception.pipelined = pipelined
+    builder = DiagramBuilder()
+    source = builder.AddSystem(_CloudSequence(clouds))
+    start = builder.AddSystem(ConstantValueSource(AbstractValue.Make(initial)))
+    tracker = builder.AddSystem(GicpTracker(scenario.camera.intrinsics(), scenario.perception))
+    builder.Connect(source.get_output_port(), tracker.GetInputPort("station_cloud"))
+    builder.Connect(start.get_output_port(), tracker.GetInputPort("initial_pose"))
+    simulator = Simulator(builder.Build())
+    context = tracker.GetMyContextFromRoot(simulator.get_context())
+    port = tracker.GetOutputPort("station_pose_estimate")
+    poses = []
+    for k in range(ticks):
+        simulator.AdvanceTo(0.1 * k + 0.002)  # just after update k
+        poses.append(port.Eval(context).X_WS.GetAsMatrix4())
+    return poses
+
+
+def test_pipelined_tracker_gives_the_in_process_poses_one_update_later(noisy_depth):
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    from drake_dock.perception.preprocess import preprocess_depth
+    from drake_dock.systems.point_cloud_preprocessor import X_WO_from_robot_state
+
+    scenario = Scenario()
+    K, X_WO = scenario.camera.intrinsics(), X_WO_from_robot_state(np.r_[POSE, 0, 0, 0])
+    clouds = []
+    for k in range(5):  # the same view, fresh noise each period
+        depth = add_depth_noise(noisy_depth, scenario.noise, np.random.default_rng(k))
+        clouds.append(preprocess_depth(depth, K, X_WO, scenario.perception.preprocess, 0.1 * k))
+    start = RigidTransform(RotationMatrix.MakeZRotation(math.radians(1.5)), [0.02, 0.0, 0.0])
+    initial = StationPoseEstimate(X_WS=start, valid=True, initialization_id=1, source="goicp")
+    direct = _tracked_poses(clouds, initial, False, 5)
+    pipelined = _tracked_poses(clouds, initial, True, 6)
+    np.testing.assert_array_equal(pipelined[0], start.GetAsMatrix4())  # nothing applied yet
+    assert not np.allclose(direct[1], direct[3])  # each cloud moves the estimate
+    for k in range(5):
+        np.testing.assert_allclose(pipelined[k + 1], direct[k], rtol=0, atol=1e-12)
 
 
 def test_bad_perception_config_fails_at_construction():
@@ -143,3 +209,58 @@ def test_bad_perception_config_fails_at_construction():
     assert any("trim_fraction" in p for p in problems)
     with pytest.raises(ValueError, match="gicp.backend"):
         GicpTracker(Scenario().camera.intrinsics(), config)
+
+
+class _NoisyFrames(LeafSystem):
+    """Depth frame k (fresh noise on ``depth``) during tracking period k."""
+
+    def __init__(self, frames):
+        super().__init__()
+        self._images = [_image(frame) for frame in frames]
+        self.DeclareAbstractOutputPort(
+            "depth_image", lambda: AbstractValue.Make(ImageDepth32F()), self._calc
+        )
+
+    def _calc(self, context, output):
+        k = min(int(context.get_time() / 0.1), len(self._images) - 1)
+        output.set_value(self._images[k])
+
+
+def test_pipelined_preprocessor_gives_each_cloud_one_period_later(noisy_depth):
+    from drake_dock.systems.pipelined_preprocessor import PipelinedPointCloudPreprocessor
+    from drake_dock.systems.point_cloud_preprocessor import preprocess_frame
+
+    scenario = Scenario()
+    K, config, x6 = (
+        scenario.camera.intrinsics(),
+        scenario.perception.preprocess,
+        np.r_[POSE, 0, 0, 0],
+    )
+    frames = [
+        add_depth_noise(noisy_depth, scenario.noise, np.random.default_rng(k)) for k in range(4)
+    ]
+    height, width = noisy_depth.shape
+    builder = DiagramBuilder()
+    source = builder.AddSystem(_NoisyFrames(frames))
+    state = builder.AddSystem(ConstantVectorSource(x6))
+    system = builder.AddSystem(
+        PipelinedPointCloudPreprocessor(K, width, height, config, 0, 0.1, 0.0005)
+    )
+    builder.Connect(source.get_output_port(), system.GetInputPort("depth_image"))
+    builder.Connect(state.get_output_port(), system.GetInputPort("robot_state"))
+    simulator = Simulator(builder.Build())
+    context = system.GetMyContextFromRoot(simulator.get_context())
+    port = system.GetOutputPort("station_cloud")
+    simulator.Initialize()
+    assert not port.Eval(context).valid  # no frame yet
+    # Update 0 waits for its own frame; update 1 still shows it; update k >= 2 shows frame k - 1.
+    for k, frame_index in enumerate([0, 0, 1, 2]):
+        simulator.AdvanceTo(0.1 * k + 0.001)
+        cloud = port.Eval(context)
+        expected = preprocess_frame(
+            frames[frame_index], x6, 0.1 * frame_index + 0.0005, K=K, config=config, seed=0
+        )
+        assert cloud.valid and cloud.timestamp_s == pytest.approx(expected.timestamp_s)
+        np.testing.assert_array_equal(cloud.points_W, expected.points_W)
+        np.testing.assert_array_equal(cloud.tracking_points_W, expected.tracking_points_W)
+    system.close()
