@@ -2,8 +2,12 @@
 
 Gaussian and uniform fields come from OpenCV's ``randn`` / ``randu`` (about 3x faster than
 numpy's generator on a 640x480 frame), seeded from the caller's numpy Generator, so a seed still
-fixes every frame. The depth noise is applied in one numba pass (1.8 ms instead of 3.5 ms).
+fixes every frame. Depth and colour noise are applied in one numba pass each (depth 1.9 ms
+instead of 3.5 ms; colour from a table of the rounded Gaussian, 2.4 ms instead of 4 ms).
 """
+
+import functools
+import math
 
 import cv2
 import numba
@@ -64,16 +68,58 @@ def add_depth_noise(
     return noisy.reshape(depth.shape)
 
 
+# Resolution of the colour noise's inverse-CDF table: 16-bit uniforms.
+_LEVELS = 1 << 16
+
+
+@functools.lru_cache(maxsize=8)
+def rounded_gaussian_table(sigma: float) -> np.ndarray:
+    """int16 table T of 2^16 entries with T[u] distributed as round(N(0, sigma^2)) for uniform u:
+    the inverse CDF of the rounded Gaussian at (u + 0.5) / 2^16.
+
+    Adding round(n) to an integer level is what rounding (level + n) gives, so an 8-bit image
+    gets the same noise as from a float field, up to probabilities below 2^-16 (|n| > ~4.3 sigma
+    is cut there)."""
+    reach = int(math.ceil(8.0 * sigma)) + 1
+    levels = np.arange(-reach, reach + 1)
+    cdf = np.array([0.5 * (1.0 + math.erf((j + 0.5) / (sigma * math.sqrt(2.0)))) for j in levels])
+    quantiles = (np.arange(_LEVELS) + 0.5) / _LEVELS
+    return levels[np.searchsorted(cdf, quantiles)].astype(np.int16)
+
+
+@numba.njit(cache=True)
+def _add_table_noise(pixels, table, seed, channels):
+    """pixels[:, :channels] + table[u] with fresh 16-bit uniforms u, saturated to 0..255; other
+    channels copied. ``pixels`` is (N, C) uint8; the uniforms come from SplitMix64 seeded with
+    ``seed`` (one 64-bit draw per pixel, 16 bits per channel)."""
+    out = np.empty_like(pixels)
+    state = np.uint64(seed)
+    golden = np.uint64(0x9E3779B97F4A7C15)
+    mix1, mix2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+    mask = np.uint64(0xFFFF)
+    for i in range(pixels.shape[0]):
+        state += golden
+        z = state
+        z = (z ^ (z >> np.uint64(30))) * mix1
+        z = (z ^ (z >> np.uint64(27))) * mix2
+        z = z ^ (z >> np.uint64(31))
+        for ch in range(pixels.shape[1]):
+            v = np.int32(pixels[i, ch])
+            if ch < channels:
+                v += table[(z >> np.uint64(16 * ch)) & mask]
+                v = 0 if v < 0 else (255 if v > 255 else v)
+            out[i, ch] = v
+    return out
+
+
 def add_color_noise(rgba: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """Noisy copy of an RGB(A) uint8 image: additive Gaussian noise of pixel_sigma levels on RGB."""
+    """Noisy copy of an RGB(A) uint8 image: additive Gaussian noise of pixel_sigma levels on RGB,
+    rounded and saturated (:func:`rounded_gaussian_table`; 2.4 ms per 640x480 frame instead of
+    4 ms for a float Gaussian field)."""
     if config.pixel_sigma <= 0:
         return np.array(rgba, copy=True)
-    if rgba.shape[-1] == 3:
-        noise = _gaussian_field(rgba.shape, config.pixel_sigma, rng)
-        return cv2.add(np.ascontiguousarray(rgba), noise, dtype=cv2.CV_8U)
-    # On a contiguous RGB copy: cv2.add on the strided RGB view of RGBA is 3x slower.
-    rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)
-    noise = _gaussian_field(rgb.shape, config.pixel_sigma, rng)
-    out = cv2.cvtColor(cv2.add(rgb, noise, dtype=cv2.CV_8U), cv2.COLOR_RGB2RGBA)
-    out[..., 3] = rgba[..., 3]
-    return out
+    image = np.ascontiguousarray(rgba)
+    table = rounded_gaussian_table(float(config.pixel_sigma))
+    seed = int(rng.integers(0, 2**63 - 1))
+    pixels = image.reshape(-1, image.shape[-1])
+    return _add_table_noise(pixels, table, seed, 3).reshape(image.shape)

@@ -32,3 +32,21 @@ def test_pixel_noise_sigma_and_alpha_untouched():
     noisy = add_color_noise(rgba, NoiseConfig(0.0, 5.0, 0.0), rng)
     assert abs(np.std(noisy[..., :3].astype(float)) - 5.0) < 0.2
     assert np.all(noisy[..., 3] == 128)
+
+
+def test_pixel_noise_is_the_rounded_gaussian_independent_across_channels():
+    import math
+
+    sigma = 2.0
+    rgba = np.full((400, 500, 4), 128, np.uint8)
+    noisy = add_color_noise(rgba, NoiseConfig(0.0, sigma, 0.0), np.random.default_rng(3))
+    d = noisy[..., :3].astype(int) - 128
+    for j in range(-4, 5):  # P(round(n) = j) for n ~ N(0, sigma^2)
+        p = 0.5 * (
+            math.erf((j + 0.5) / (sigma * math.sqrt(2)))
+            - math.erf((j - 0.5) / (sigma * math.sqrt(2)))
+        )
+        assert abs(np.mean(d == j) - p) < 0.003, j
+    flat = d.reshape(-1, 3).T
+    assert np.all(np.abs(np.corrcoef(flat)[np.triu_indices(3, 1)]) < 0.01)
+    assert abs(np.corrcoef(flat[0, :-1], flat[0, 1:])[0, 1]) < 0.01  # neighbouring pixels
