@@ -12,5 +12,8 @@ import os
 # 640x480 with the pipelined stages: real-time factor 0.81 -> 0.99, measured). Set before any
 # OpenMP runtime loads; an OMP_WAIT_POLICY in the environment wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Single-threaded BLAS: the loop's parallelism is its processes (renderer threads, the pipelined
+# perception workers); small multithreaded matmuls were 3x slower than single-threaded here.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"

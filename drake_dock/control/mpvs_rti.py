@@ -173,8 +173,9 @@ class MpvsRti:
         W[-1] = terminal
         E = stage_errors(Zb, data)
         WG = W[:, :, None] * G
-        # einsum, not BLAS matmul: multithreaded BLAS was 3x slower on the shared 2-core machine.
-        H = np.einsum("kia,kib->ab", G, WG)
+        # G^T W G as one matmul: 0.5 ms against einsum's 1.5 ms, with single-threaded BLAS
+        # (drake_dock/__init__.py; multithreaded BLAS was 3x slower on the shared 2-core machine).
+        H = G.reshape(-1, self.nu).T @ WG.reshape(-1, self.nu)
         H[np.diag_indices(self.nu)] += self.R
         g = np.einsum("kia,ki->a", WG, E) + self.R * U_guess.reshape(-1)
         Q = np.zeros((self.nv, self.nv))
