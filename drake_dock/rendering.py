@@ -5,8 +5,11 @@ the closed loop. The scene is the simulated robot side (same models, camera and 
 diagram), built once per (camera, station pose) and reused.
 """
 
+import os
+import re
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -38,14 +41,19 @@ class RgbdRenderer:
     through one of these, so that a frame can be drawn after the simulation moved on.
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, *, station_drawn_first: bool = True):
+        """``station_drawn_first`` (GL only): draw the station before the lab (see
+        :func:`gl_station_sdf`); False renders the same models as the simulation's scene."""
         from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 
         from drake_dock.sim_io import add_free_flyer, add_lab_and_station, add_rgbd_sensor
 
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
-        add_lab_and_station(plant, scenario)
+        if station_drawn_first and scenario.camera.renderer == "gl":
+            add_lab_and_station(plant, scenario, station_sdf=gl_station_sdf(), station_first=True)
+        else:
+            add_lab_and_station(plant, scenario)
         _, base, self._joint = add_free_flyer(plant)
         plant.Finalize()
         self._sensor = add_rgbd_sensor(builder, plant, scene_graph, base, scenario.camera)
@@ -83,6 +91,55 @@ class RgbdRenderer:
         return RenderedFrame(
             color=color, depth=depth, X_WO=X_WO_from_robot_pose((x, y, yaw)), K=self._K.copy()
         )
+
+
+def gl_station_sdf() -> Path:
+    """models/station.sdf for Drake's GL engine, drawn before the lab: each colour becomes a
+    uniform texture of that colour (GL's textured shader gives the same pixels, within one level).
+
+    The GL engine draws textured geometry before untextured, each in the order it was
+    registered. So the lab's textured backdrop was drawn, and shaded, first, then hidden behind
+    the station: near the station, where it fills the view, that was 8 of 50 ms of CPU per
+    640x480 frame. With the station textured and registered first the hidden backdrop is cut by
+    the depth test. Perception role only (no illustration, which would ignore the maps). Written
+    once per model version under the cache directory; VTK renders differently with the maps, so
+    only GL uses this.
+    """
+    import hashlib
+
+    import cv2
+
+    from drake_dock.paths import MODELS_DIR, cache_dir
+
+    text = (MODELS_DIR / "station.sdf").read_text()
+    key = hashlib.sha1(f"{MODELS_DIR}\n{text}".encode()).hexdigest()[:12]
+    out = cache_dir() / "render_models" / key
+    target = out / "station.sdf"
+    if target.exists():
+        return target
+    out.mkdir(parents=True, exist_ok=True)
+
+    def textured(match: re.Match) -> str:
+        rgba = [float(v) for v in match.group(1).split()]
+        name = "colour_" + "_".join(f"{round(v * 1000):04d}" for v in rgba[:3]) + ".png"
+        bgr = np.array([round(v * 255) for v in rgba[2::-1]], np.uint8)
+        partial = out / f"{name}.{os.getpid()}.png"
+        cv2.imwrite(str(partial), np.tile(bgr, (4, 4, 1)))
+        partial.replace(out / name)
+        return f"<drake:diffuse_map>{name}</drake:diffuse_map><diffuse>{match.group(1)}</diffuse>"
+
+    def visual(match: re.Match) -> str:
+        block = match.group(0)
+        if "<mesh>" not in block:  # the guide's mesh has no texture coordinates: untextured
+            block = re.sub(r"<diffuse>([^<]*)</diffuse>", textured, block)
+        return block.replace(">", '><drake:illustration_properties enabled="false"/>', 1)
+
+    text = re.sub(r"<visual name=.*?</visual>", visual, text, flags=re.S)
+    text = text.replace("<uri>meshes/", f"<uri>{MODELS_DIR / 'meshes'}/")
+    partial = out / f"station.sdf.{os.getpid()}"
+    partial.write_text(text)
+    partial.replace(target)  # whole file or none, for concurrent episodes
+    return target
 
 
 @lru_cache(maxsize=4)

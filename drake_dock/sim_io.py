@@ -68,11 +68,20 @@ def camera_config(camera: CameraParams, name: str = "camera") -> CameraConfig:
     return config
 
 
-def add_lab_and_station(plant: MultibodyPlant, scenario: Scenario):
-    """Parse the lab (welded at the origin) and the station (welded at scenario.station_pose)."""
+def add_lab_and_station(
+    plant: MultibodyPlant, scenario: Scenario, *, station_sdf=None, station_first: bool = False
+):
+    """Parse the lab (welded at the origin) and the station (welded at scenario.station_pose).
+
+    ``station_sdf`` replaces models/station.sdf (the GL render scene's variant); with
+    ``station_first`` the station is parsed, and so registered with the renderer, first."""
     parser = Parser(plant)
+    station_file = str(station_sdf or MODELS_DIR / "station.sdf")
+    if station_first:
+        station = parser.AddModels(station_file)[0]
     lab = parser.AddModels(str(MODELS_DIR / "lab.sdf"))[0]  # static: welded at its SDF pose
-    station = parser.AddModels(str(MODELS_DIR / "station.sdf"))[0]
+    if not station_first:
+        station = parser.AddModels(station_file)[0]
     pose = scenario.station_pose
     plant.WeldFrames(
         plant.world_frame(),

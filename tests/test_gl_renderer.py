@@ -1,6 +1,6 @@
 """The optional GL renderer (camera.renderer: gl) on a private Xvfb: same depth and fiducial
-positions as the VTK renderer. GL runs in a fresh process without DISPLAY (one engine kind per
-process), VTK in this one."""
+positions as the VTK renderer, and its station-first scene the same pixels as the plain one. GL
+runs in a fresh process without DISPLAY (one engine kind per process), VTK in this one."""
 
 import json
 import os
@@ -25,8 +25,12 @@ from drake_dock.rendering import RgbdRenderer
 from drake_dock.scenario import Scenario
 scenario = Scenario()
 scenario.camera = dataclasses.replace(scenario.camera.scaled(0.5), renderer="gl")
-frame = RgbdRenderer(scenario).render(*json.loads(sys.argv[1]))
-np.savez(sys.argv[2], color=frame.color, depth=frame.depth)
+pose = json.loads(sys.argv[1])
+frame = RgbdRenderer(scenario).render(*pose)
+# The simulation's own models, drawn in registration order (no station-first variant).
+plain = RgbdRenderer(scenario, station_drawn_first=False).render(*pose)
+np.savez(sys.argv[2], color=frame.color, depth=frame.depth, plain_color=plain.color,
+         plain_depth=plain.depth)
 print("DISPLAY=" + os.environ.get("DISPLAY", ""))
 """
 
@@ -49,6 +53,10 @@ def test_gl_renderer_matches_vtk_without_a_display(tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     assert "DISPLAY=:" in run.stdout  # a private Xvfb was started
     gl = np.load(out)
+    # The station-first GL scene (textured station, rendering.gl_station_sdf) draws the pixels
+    # of the plain models.
+    assert np.abs(gl["color"].astype(int) - gl["plain_color"].astype(int)).max() <= 1
+    np.testing.assert_array_equal(gl["depth"], gl["plain_depth"])
     scenario = Scenario()
     scenario.camera = scenario.camera.scaled(0.5)
     vtk = RgbdRenderer(scenario).render(*POSE)
