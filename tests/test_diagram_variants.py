@@ -39,7 +39,8 @@ def _autonomy_signature(built):
 
 @pytest.mark.parametrize("variant", ["hardware_lcm.yaml", "hardware_mavlink.yaml"])
 def test_hardware_diagrams_give_the_autonomy_side_the_simulated_ports(variant, tmp_path):
-    sim = build_diagram(load_scenario(DIAGRAMS_DIR / "sim.yaml"))
+    # VTK: this process renders with VTK elsewhere, and one process takes one engine kind.
+    sim = build_diagram(load_scenario(DIAGRAMS_DIR / "sim.yaml", data="camera: {renderer: vtk}"))
     overrides = f"lcm: {{url: 'memq://'}}\nhardware: {{log_path: '{tmp_path / 'log.lcmlog'}'}}"
     hardware_scenario = load_scenario(DIAGRAMS_DIR / variant, data=overrides)
     hardware = build_diagram(hardware_scenario)
