@@ -82,10 +82,10 @@ def gl_available() -> bool:
 
 
 def camera_variants(scenario) -> dict:
-    """{label: scenario} of the render engines whose closed-loop real-time factor bench reports:
-    the scenario's own, VTK and (when it can run here) GL."""
-    variants = {"scenario": scenario}
-    for engine in ["vtk"] + (["gl"] if gl_available() else []):
+    """{engine: scenario} of the render engines whose closed-loop real-time factor bench
+    reports: VTK and (when it can run here) GL, the scenario's own among them."""
+    variants = {}
+    for engine in ["vtk"] + (["gl"] if gl_available() or scenario.camera.renderer == "gl" else []):
         variants[engine] = _with_camera(
             scenario, dataclasses.replace(scenario.camera, renderer=engine)
         )
@@ -124,8 +124,9 @@ def _with_camera(scenario, camera):
     return s
 
 
-def bench_all(scenario, repeats: int = 30, progress=None) -> dict:
-    """Every stage that exists; the contract's bench.json layout."""
+def bench_all(scenario, repeats: int = 30, progress=None, loop_runs: int = 3) -> dict:
+    """Every stage that exists; the contract's bench.json layout. The closed loop's real-time
+    factor is the median of ``loop_runs`` runs per render engine, each in a fresh process."""
     say = progress or (lambda _msg: None)
     stages: dict[str, StageTiming] = {}
     say("timing render ...")
@@ -137,21 +138,25 @@ def bench_all(scenario, repeats: int = 30, progress=None) -> dict:
     for name, function in _optional_stage_benchmarks():
         say(f"timing {name} ...")
         stages[name] = function(scenario, repeats)
-    real_time_factor, by_camera = None, {}
+    real_time_factor, by_camera, runs = None, {}, {}
     try:
         from drake_dock.episode import measure_real_time_factor
     except ImportError:
         pass
     else:
         for label, variant in camera_variants(scenario).items():
-            say(f"timing the closed loop ({label}) ...")
+            say(f"timing the closed loop ({label}, {loop_runs} runs) ...")
             # Each in its own process: one render engine kind per process (see bench_render).
-            by_camera[label] = in_fresh_process(measure_real_time_factor, variant)
-        real_time_factor = by_camera["scenario"]
+            runs[label] = [
+                in_fresh_process(measure_real_time_factor, variant) for _ in range(loop_runs)
+            ]
+            by_camera[label] = float(np.median(runs[label]))
+        real_time_factor = by_camera[scenario.camera.renderer]
     return {
         "stages": {name: timing.as_dict() for name, timing in stages.items()},
         "real_time_factor": real_time_factor,
         "real_time_factor_by_camera": by_camera,
+        "real_time_factor_runs": runs,
     }
 
 

@@ -13,6 +13,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", default="out/bench", help="output folder (default out/bench)")
     parser.add_argument("--repeats", type=int, default=30, help="timed runs per stage")
+    parser.add_argument(
+        "--loop-runs",
+        type=int,
+        default=3,
+        help="10 s closed-loop runs per render engine for the real-time factor (median)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,10 +30,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise UserError(f"--repeats must be at least 1, got {args.repeats}")
+    if args.loop_runs < 1:
+        raise UserError(f"--loop-runs must be at least 1, got {args.loop_runs}")
     scenario = load_scenario(args.scenario or DIAGRAMS_DIR / "sim.yaml")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    report = bench_all(scenario, repeats=args.repeats, progress=print)
+    report = bench_all(scenario, repeats=args.repeats, progress=print, loop_runs=args.loop_runs)
     write_json(out / "bench.json", report)
     width = max(len(name) for name in report["stages"])
     for name, figures in report["stages"].items():
@@ -35,8 +43,10 @@ def run(args: argparse.Namespace) -> int:
             f"{name:<{width}}  median {figures['median_ms']:8.2f} ms   p95 "
             f"{figures['p95_ms']:8.2f} ms   n={figures['n']}"
         )
-    print(f"real-time factor: {report['real_time_factor']:.2f}")
+    engine = scenario.camera.renderer
+    print(f"real-time factor ({engine}, the scenario's renderer): {report['real_time_factor']:.2f}")
     for label, factor in report.get("real_time_factor_by_camera", {}).items():
-        print(f"  camera {label:<14} real-time factor {factor:.2f}")
+        runs = ", ".join(f"{r:.2f}" for r in report["real_time_factor_runs"][label])
+        print(f"  camera {label:<4} real-time factor {factor:.2f} (median of {runs})")
     print(out / "bench.json")
     return 0
