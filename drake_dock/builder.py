@@ -70,6 +70,21 @@ class DockingDiagram:
     # The robot side's ports (hardware: HardwareRobotIoPorts, whose .hardware closes the links).
     ports: RobotIoPorts | None = None
 
+    def close(self) -> None:
+        """Stop the worker processes of the pipelined stages (:func:`close_systems`)."""
+        close_systems(self.systems)
+
+
+def close_systems(systems: dict) -> None:
+    """Call ``close()`` on the systems that have one (the pipelined stages' worker processes).
+
+    Call it when done with a diagram: a built diagram lives in reference cycles, so garbage
+    collection may come late, and a process that runs many episodes would gather idle workers."""
+    for system in systems.values():
+        close = getattr(system, "close", None)
+        if callable(close):
+            close()
+
 
 def add_robot_side(builder: DiagramBuilder, scenario: Scenario, meshcat: Meshcat | None):
     """The robot side for ``scenario.io``; returns (RobotIoPorts, simulated robot or None)."""

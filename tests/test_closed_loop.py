@@ -46,6 +46,34 @@ def test_episode_docks_by_ground_truth(docked_episode):
     assert metrics["sse_features_px"] < 10.0
 
 
+def _worker_children() -> list[int]:
+    """PIDs of this process's children that run drake_dock.worker_process."""
+    import os
+    from pathlib import Path
+
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            ppid = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (proc / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == os.getpid() and b"drake_dock.worker_process" in cmdline:
+            found.append(int(proc.name))
+    return found
+
+
+def test_the_episode_stops_its_worker_processes(docked_episode):
+    import time
+
+    deadline = time.monotonic() + 10.0
+    while _worker_children() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _worker_children() == []
+
+
 def test_metrics_file_has_every_contract_key_and_outputs_exist(docked_episode):
     _, out = docked_episode
     metrics = json.loads((out / "metrics.json").read_text())

@@ -55,3 +55,5 @@ def test_hardware_diagrams_give_the_autonomy_side_the_simulated_ports(variant, t
             assert set(AUTONOMY_SYSTEMS) <= names
     finally:
         hardware.ports.hardware.close()
+        sim.close()
+        hardware.close()

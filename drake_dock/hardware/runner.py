@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_dock.builder import close_systems
 from drake_dock.hardware.hardware_io import add_hardware_io, configure_hardware_simulator
 
 _log = logging.getLogger(__name__)
@@ -218,6 +219,7 @@ def run_hardware(
             zero_events=[reason for _, reason in io.gate.events],
         )
         io.close()
+        close_systems(hardware.systems)
         print(f"stopped ({summary['stopped_by']}): zero thrust sent", file=out)
     return summary
 

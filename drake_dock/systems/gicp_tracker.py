@@ -258,6 +258,11 @@ class GicpTracker(LeafSystem):
         lost = new.bad_updates >= self._config.gicp.max_bad_updates
         new.estimate = dataclasses.replace(new.estimate, valid=not lost, lost=lost, note=note)
 
+    def close(self) -> None:
+        """Stop the worker process, if any (also done when the system is garbage-collected)."""
+        if self._worker is not None:
+            self._worker.close()
+
     def last_runtime_s(self, root_context) -> float:
         """GICP wall-clock time of the latest update [s]."""
         context = self.GetMyContextFromRoot(root_context)
