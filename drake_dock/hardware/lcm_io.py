@@ -29,11 +29,11 @@ from drake import lcmt_header, lcmt_image, lcmt_image_array
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.lcm import SerializerInterface
-from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_dock.hardware.event_log import wall_time_us
 from drake_dock.hardware.frames import planar_state_from_odometry
 from drake_dock.hardware.lcmtypes.drake_dock_lcm import odometry_t, status_t, thrust_command_t
+from drake_dock.io_ports import declare_rgbd_image_outputs
 
 _log = logging.getLogger(__name__)
 
@@ -462,17 +462,8 @@ class RgbdFrameToImages(LeafSystem):
             "rgbd_frame", AbstractValue.Make(ReceivedMessage(None, -math.inf, 0))
         )
         ticket = {self.input_port_ticket(self._frame.get_index())}
-        self.DeclareAbstractOutputPort(
-            "color_image",
-            lambda: AbstractValue.Make(ImageRgba8U(width, height)),
-            self._calc_color,
-            prerequisites_of_calc=ticket,
-        )
-        self.DeclareAbstractOutputPort(
-            "depth_image",
-            lambda: AbstractValue.Make(ImageDepth32F(width, height, np.inf)),
-            self._calc_depth,
-            prerequisites_of_calc=ticket,
+        declare_rgbd_image_outputs(
+            self, width, height, self._calc_color, self._calc_depth, ticket, depth_fill=np.inf
         )
 
     def _calc_color(self, context, output):

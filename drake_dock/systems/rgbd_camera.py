@@ -3,10 +3,9 @@
 from typing import Protocol
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
+from drake_dock.io_ports import declare_rgbd_image_outputs
 from drake_dock.scenario import NoiseConfig
 from drake_dock.sensor_noise import add_color_noise, add_depth_noise
 
@@ -65,18 +64,8 @@ class SampledRgbdCamera(LeafSystem):
         self._pose = self.DeclareDiscreteState(3)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._take_frame)
         self.DeclareInitializationDiscreteUpdateEvent(self._take_frame)
-        on_frame = {self.xd_ticket()}
-        self.DeclareAbstractOutputPort(
-            "color_image",
-            lambda: AbstractValue.Make(ImageRgba8U(width, height)),
-            self._calc_color,
-            prerequisites_of_calc=on_frame,
-        )
-        self.DeclareAbstractOutputPort(
-            "depth_image",
-            lambda: AbstractValue.Make(ImageDepth32F(width, height)),
-            self._calc_depth,
-            prerequisites_of_calc=on_frame,
+        declare_rgbd_image_outputs(
+            self, width, height, self._calc_color, self._calc_depth, {self.xd_ticket()}
         )
         self.DeclareStateOutputPort("frame_time", self._time)
         self.DeclareStateOutputPort("frame_pose", self._pose)
