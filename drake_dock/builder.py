@@ -93,7 +93,10 @@ def add_robot_side(builder: DiagramBuilder, scenario: Scenario, meshcat: Meshcat
 
         robot = add_simulated_robot(builder, scenario)
         if meshcat is not None:
-            params = MeshcatVisualizerParams(role=Role.kIllustration, prefix="scene")
+            # 30 poses per second are plenty for a replay; the default 64 Hz cost ~6 % of the loop.
+            params = MeshcatVisualizerParams(
+                role=Role.kIllustration, prefix="scene", publish_period=1.0 / 30.0
+            )
             MeshcatVisualizer.AddToBuilder(builder, robot.scene_graph, meshcat, params)
         return robot.ports, robot
     from drake_dock.hardware.hardware_io import add_hardware_io
