@@ -13,7 +13,9 @@ end, a failure or Ctrl-C: disarm, send zero commands, close the log.
 
 import logging
 import math
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -184,11 +186,13 @@ def run_hardware(
     }
     context = simulator.get_context()
     next_status = 0.0
+    ctrl_c = _CtrlC()
     try:
         start = time.monotonic()
         checks = preflight(hardware)
         while time.monotonic() - start < preflight_timeout_s:
             simulator.AdvanceTo(context.get_time() + 0.1)
+            ctrl_c.check()
             checks = preflight(hardware, context)
             if all(v is not False for v in checks.values()):
                 break
@@ -205,12 +209,14 @@ def run_hardware(
             if context.get_time() >= t_end:
                 break
             simulator.AdvanceTo(min(context.get_time() + 0.1, t_end))
+            ctrl_c.check()
             if context.get_time() >= next_status:
                 next_status = context.get_time() + 1.0
                 print(status_line(hardware, context.get_time(), context), file=out, flush=True)
     except KeyboardInterrupt:
         summary["stopped_by"] = "ctrl_c"
     finally:
+        ctrl_c.restore()
         io.send_zero()
         summary.update(
             commands_sent=io.gate.sent_count,
@@ -222,6 +228,32 @@ def run_hardware(
         close_systems(hardware.systems)
         print(f"stopped ({summary['stopped_by']}): zero thrust sent", file=out)
     return summary
+
+
+class _CtrlC:
+    """SIGINT sets a flag that the run checks between 0.1 s chunks (``check`` raises
+    KeyboardInterrupt there, at a known place). The default handler raises wherever the main
+    thread is; once in the test suite a run went on to its preflight timeout after a Ctrl-C,
+    most likely because the KeyboardInterrupt was raised inside a Python callback called from
+    Drake's C++ (LCM handling) and lost there. Installed only in the main thread."""
+
+    def __init__(self):
+        self._pressed = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+
+    def _on_sigint(self, signum, frame) -> None:
+        self._pressed = True
+
+    def check(self) -> None:
+        if self._pressed:
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 def _check(value) -> str:
