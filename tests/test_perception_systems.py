@@ -264,3 +264,20 @@ def test_pipelined_preprocessor_gives_each_cloud_one_period_later(noisy_depth):
         np.testing.assert_array_equal(cloud.points_W, expected.points_W)
         np.testing.assert_array_equal(cloud.tracking_points_W, expected.tracking_points_W)
     system.close()
+
+
+def test_pipelined_preprocessor_reports_a_wrong_size_frame():
+    from drake_dock.systems.pipelined_preprocessor import PipelinedPointCloudPreprocessor
+
+    scenario = Scenario()
+    system = PipelinedPointCloudPreprocessor(
+        scenario.camera.intrinsics(), 64, 48, scenario.perception.preprocess, 0, 0.1, 0.0005
+    )
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.GetInputPort("depth_image").FixValue(context, _image(np.ones((24, 32), np.float32)))
+    system.GetInputPort("robot_state").FixValue(context, np.r_[POSE, 0, 0, 0])
+    simulator.AdvanceTo(0.001)
+    cloud = system.GetOutputPort("station_cloud").Eval(context)
+    assert not cloud.valid and "expected (48, 64, 1)" in cloud.reason
+    system.close()

@@ -13,7 +13,7 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from drake_dock.config.perception import PreprocessConfig
 from drake_dock.perception.preprocess import StationCloud
-from drake_dock.systems.point_cloud_preprocessor import preprocess_frame
+from drake_dock.systems.point_cloud_preprocessor import X_WO_from_robot_state, preprocess_frame
 from drake_dock.worker_process import WorkerProcess
 
 
@@ -32,10 +32,11 @@ class PipelinedPointCloudPreprocessor(LeafSystem):
     Every ``period_s`` (at ``offset_s``) the update hands the current depth frame and robot state
     to the worker and stores the cloud of the previous update's frame, which the worker computed
     while the simulation advanced. The first update after initialisation waits for its own frame,
-    so a cloud is there from the start; the second repeats it. The clouds are exactly those of
-    PointCloudPreprocessor, one period late. They are in the map frame, placed with the robot
-    state of their own frame, so the estimate of the static station is as good, one period
-    older. Consumers should update after ``offset_s`` in the same period.
+    so a cloud is there from the start; the second repeats it. The clouds are
+    PointCloudPreprocessor's computation of the same frames, one period late. They are in the
+    map frame, placed with the robot state of their own frame, so the estimate of the static
+    station is as good, one period older. Consumers should update after ``offset_s`` in the same
+    period. A frame of the wrong size gives an invalid cloud that says so.
 
     The worker is the system's, not the context's: one simulation at a time per system
     (initialisation forgets frames in flight).
@@ -52,9 +53,10 @@ class PipelinedPointCloudPreprocessor(LeafSystem):
         offset_s: float,
     ):
         super().__init__()
-        # Frames go over shared memory, two slots (one frame in flight, one being written); a
-        # 1.2 MB frame through the pipe took 5 ms whenever the worker was slow to read.
-        self._frames = SharedFrames(2, (height, width, 1))
+        # Frames go over shared memory: a 1.2 MB frame through the pipe took 5 ms whenever the
+        # worker was slow to read. One slot: a frame is written only after the worker has
+        # answered for the one before.
+        self._frames = SharedFrames(1, (height, width, 1))
         function = functools.partial(
             preprocess_shared_frame,
             self._frames.name,
@@ -65,7 +67,6 @@ class PipelinedPointCloudPreprocessor(LeafSystem):
             seed=int(seed),
         )
         self._worker = WorkerProcess(function, preload=("open3d",), niceness=10)
-        self._slot = 0
         self._depth = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F())
         )
@@ -79,10 +80,14 @@ class PipelinedPointCloudPreprocessor(LeafSystem):
         self._started = False
 
     def _submit(self, context) -> None:
-        self._frames.write(self._slot, self._depth.Eval(context).data)
+        depth = np.asarray(self._depth.Eval(context).data)
         x6 = np.array(self._state.Eval(context), dtype=float)
-        self._worker.submit(self._slot, x6, context.get_time())
-        self._slot = (self._slot + 1) % self._frames.slots
+        problem = None
+        if depth.size != int(np.prod(self._frames.shape)):
+            problem = f"depth image of shape {depth.shape}, expected {self._frames.shape}"
+        else:
+            self._frames.write(0, depth)
+        self._worker.submit(0, x6, context.get_time(), problem)
 
     def _initialize(self, context, state):
         self._worker.wait_ready()
@@ -140,9 +145,17 @@ def _release(memory) -> None:
 _attached: dict = {}
 
 
-def preprocess_shared_frame(name, slots, shape, slot, x6, t, *, K, config, seed) -> StationCloud:
+def preprocess_shared_frame(
+    name, slots, shape, slot, x6, t, problem=None, *, K, config, seed
+) -> StationCloud:
     """:func:`preprocess_frame` of the depth image in slot ``slot`` of the shared block ``name``
-    (the worker's side of :class:`SharedFrames`)."""
+    (the worker's side of :class:`SharedFrames`); with a ``problem`` (a frame that could not be
+    handed over), an invalid cloud that names it."""
+    if problem is not None:
+        X_WO = X_WO_from_robot_state(x6)
+        return StationCloud(
+            timestamp_s=t, reason=problem, X_WO=X_WO, camera_position_W=X_WO[:3, 3].copy()
+        )
     if name not in _attached:
         from multiprocessing import resource_tracker, shared_memory
 
