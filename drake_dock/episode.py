@@ -86,72 +86,12 @@ def run_episode(
 
     ``scenario`` should come from :func:`prepare_scenario` (start pose already chosen).
     """
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import EventStatus
-
     from drake_dock.builder import build_diagram
     from drake_dock.control.supervisor_logic import Phase
 
     built = build_diagram(scenario, meshcat=meshcat, oracle_station_pose=oracle_station_pose)
     try:
-        simulator = Simulator(built.diagram)
-        simulator.get_mutable_integrator().set_target_accuracy(
-            scenario.simulation.integrator_accuracy
-        )
-        context = simulator.get_mutable_context()
-        plant = built.robot.plant
-        plant_context = plant.GetMyContextFromRoot(context)
-        state_port = built.robot.ports.robot_state
-        supervisor = built.systems["supervisor"]
-        phase_port = supervisor.GetOutputPort("phase")
-        s = scenario.station_pose
-        station = (s.x, s.y, s.yaw_rad)
-        judge = DockingJudge(station)
-        outcome = {"abort": None}
-
-        def monitor(root_context):
-            judge.update(root_context.get_time(), state_port.Eval(plant_context))
-            if judge.finished:
-                return EventStatus.ReachedTermination(built.diagram, "docking judged")
-            supervisor_context = supervisor.GetMyContextFromRoot(root_context)
-            if int(phase_port.Eval(supervisor_context)[0]) == Phase.ABORT:
-                outcome["abort"] = supervisor.abort_reason_text(supervisor_context) or "abort"
-                return EventStatus.ReachedTermination(built.diagram, "abort")
-            return EventStatus.Succeeded()
-
-        simulator.set_monitor(monitor)
-        if meshcat is not None:
-            meshcat.StartRecording(set_visualizations_while_recording=False)
-        simulator.Initialize()  # includes waiting for the pipelined stages' worker processes
-        wall_start = time.perf_counter()
-        _advance(simulator, scenario.max_duration_s, progress)
-        wall = time.perf_counter() - wall_start
-        if meshcat is not None:
-            meshcat.StopRecording()
-            meshcat.PublishRecording()
-
-        log = collect_log(built, context)
-        abort_reason = judge.failure or outcome["abort"]
-        metrics = compute_metrics(
-            log,
-            station_xy_yaw=station,
-            K=scenario.camera.intrinsics(),
-            docked_time_s=judge.docked_time_s,
-            abort_reason=abort_reason,
-            goicp_runtime_s=built.systems["pose_estimator"].goicp_runtime_s(context),
-            real_time_factor=context.get_time() / wall if wall > 0 else None,
-            phase_codes={p.name: int(p) for p in Phase},
-        )
-        metrics["first_contact_s"] = judge.first_contact_time_s
-        if judge.first_contact is not None:
-            metrics["contact_closing_speed_m_s"] = judge.first_contact.closing_speed_m_s
-        metrics["mode"] = scenario.weighting.mode
-        metrics["seed"] = scenario.seed
-        metrics["initial_pose"] = {
-            "x": scenario.robot_initial_pose.x,
-            "y": scenario.robot_initial_pose.y,
-            "yaw_deg": scenario.robot_initial_pose.yaw_deg,
-        }
+        log, metrics, station = _simulate(built, scenario, meshcat, progress)
     finally:
         built.close()  # the pipelined stages' worker processes
     if out is not None:
@@ -172,6 +112,71 @@ def run_episode(
         if meshcat is not None:
             write_replay_html(meshcat, out / "replay.html")
     return EpisodeResult(metrics, log, scenario.robot_initial_pose)
+
+
+def _simulate(built, scenario: Scenario, meshcat, progress: bool):
+    """Run the built diagram until docked, aborted or max_duration_s; (log, metrics, station)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import EventStatus
+
+    from drake_dock.control.supervisor_logic import Phase
+
+    simulator = Simulator(built.diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
+    context = simulator.get_mutable_context()
+    plant = built.robot.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    state_port = built.robot.ports.robot_state
+    supervisor = built.systems["supervisor"]
+    phase_port = supervisor.GetOutputPort("phase")
+    s = scenario.station_pose
+    station = (s.x, s.y, s.yaw_rad)
+    judge = DockingJudge(station)
+    outcome = {"abort": None}
+
+    def monitor(root_context):
+        judge.update(root_context.get_time(), state_port.Eval(plant_context))
+        if judge.finished:
+            return EventStatus.ReachedTermination(built.diagram, "docking judged")
+        supervisor_context = supervisor.GetMyContextFromRoot(root_context)
+        if int(phase_port.Eval(supervisor_context)[0]) == Phase.ABORT:
+            outcome["abort"] = supervisor.abort_reason_text(supervisor_context) or "abort"
+            return EventStatus.ReachedTermination(built.diagram, "abort")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    if meshcat is not None:
+        meshcat.StartRecording(set_visualizations_while_recording=False)
+    simulator.Initialize()  # includes waiting for the pipelined stages' worker processes
+    wall_start = time.perf_counter()
+    _advance(simulator, scenario.max_duration_s, progress)
+    wall = time.perf_counter() - wall_start
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    log = collect_log(built, context)
+    abort_reason = judge.failure or outcome["abort"]
+    metrics = compute_metrics(
+        log,
+        station_xy_yaw=station,
+        K=scenario.camera.intrinsics(),
+        docked_time_s=judge.docked_time_s,
+        abort_reason=abort_reason,
+        goicp_runtime_s=built.systems["pose_estimator"].goicp_runtime_s(context),
+        real_time_factor=context.get_time() / wall if wall > 0 else None,
+        phase_codes={p.name: int(p) for p in Phase},
+    )
+    metrics["first_contact_s"] = judge.first_contact_time_s
+    if judge.first_contact is not None:
+        metrics["contact_closing_speed_m_s"] = judge.first_contact.closing_speed_m_s
+    metrics["mode"] = scenario.weighting.mode
+    metrics["seed"] = scenario.seed
+    metrics["initial_pose"] = {
+        "x": scenario.robot_initial_pose.x,
+        "y": scenario.robot_initial_pose.y,
+        "yaw_deg": scenario.robot_initial_pose.yaw_deg,
+    }
+    return log, metrics, station
 
 
 def _advance(simulator, t_end: float, progress: bool) -> None:
