@@ -10,7 +10,7 @@ randomize: {x: [1.5, 2.1], y: [-0.4, 0.4], yaw_deg: [-12.0, 12.0]}
 weighting: {mode: softmax}
 noise: {depth_sigma_at_1m: 0.002, pixel_sigma: 2.0, dropout: 0.01}
 # Drake's GL engine (on a private Xvfb when there is no display): the same images as VTK within
-# the tests' tolerances, half its time per frame on this CPU-only machine (README: Rendering).
+# the tests' tolerances, half its time per frame on this CPU-only machine (README: Real time).
 camera: {renderer: gl}
 max_duration_s: 90.0
 simulation:
