@@ -1,9 +1,10 @@
 """RGB-D sensor noise model: range-dependent depth noise, pixel noise and dropouts (seeded).
 
-Gaussian and uniform fields come from OpenCV's ``randn`` / ``randu`` (about 3x faster than
-numpy's generator on a 640x480 frame), seeded from the caller's numpy Generator, so a seed still
-fixes every frame. Depth and colour noise are applied in one numba pass each (depth 1.9 ms
-instead of 3.5 ms; colour from a table of the rounded Gaussian, 2.4 ms instead of 4 ms).
+Every draw is seeded from the caller's numpy Generator, so a seed still fixes every frame. Depth
+noise: Gaussian and uniform fields from OpenCV's ``randn`` / ``randu`` (about 3x faster than
+numpy's generator on a 640x480 frame), applied in one numba pass (1.9 ms instead of 3.5 ms).
+Colour noise: SplitMix64 uniforms through a table of the rounded Gaussian, in one numba pass
+(2.4 ms instead of 4 ms).
 """
 
 import functools
