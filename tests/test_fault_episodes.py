@@ -62,3 +62,17 @@ def test_a_stuck_off_thruster_is_flown_around_and_the_robot_docks():
     assert metrics["outcome"] == "docked", metrics["abort_reason"]
     # Pair 0 pushes one way only after the detection (its "-" thruster is dead).
     assert np.all(log.thrust[log.times > float(when) + 0.2, 0] >= 0.0)
+
+
+def test_odometry_lost_for_good_brakes_blind_and_ends_at_rest():
+    result = _episode("faults: [{kind: odometry_dropout, start_s: [6.0], duration_s: [100.0]}]")
+    metrics, log = result.metrics, result.log
+    assert metrics["abort_reason"] == "stale_data"
+    assert metrics["outcome"] == "safe_abort", metrics["unsafe_reasons"]
+    aborted = log.times[np.nonzero(log.phase == Phase.ABORT)[0][0]]
+    speed_at_abort = np.hypot(*log.robot_state[log.times >= aborted][0, 3:5])
+    assert speed_at_abort > 0.02  # moving when the odometry went: coasting would be unsafe
+    assert metrics["final_speed_m_s"] < 0.02
+    thrusting = np.any(np.abs(log.thrust) > 1e-6, axis=1) & (log.times >= aborted)
+    assert np.any(thrusting)
+    assert log.times[thrusting].max() <= aborted + 2.0 + 1e-6  # recovery.blind_brake_max_s

@@ -331,6 +331,11 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         fail("compute", "onboard_slowdown and fixed_ms must be >= 0")
     if scenario.recovery.max_attempts < 1:
         fail("recovery.max_attempts", f"must be >= 1, got {scenario.recovery.max_attempts}")
+    if not 0.0 <= scenario.recovery.blind_brake_max_s <= 10.0:
+        fail(
+            "recovery.blind_brake_max_s",
+            f"must be in [0, 10] s, got {scenario.recovery.blind_brake_max_s}",
+        )
     if scenario.io not in IO_KINDS:
         fail("io", f"{scenario.io!r} is not {one_of(IO_KINDS)}")
     for key, why in fault_problems(scenario.faults):

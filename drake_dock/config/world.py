@@ -116,3 +116,7 @@ class RecoveryConfig:
 
     # DOCK attempts in all (the first one included).
     max_attempts: int = 3
+    # Odometry lost for good while moving (ABORT stale_data): one open-loop brake on the momentum
+    # dead-reckoned from the last fresh sample and the robot's own commands, at most this long
+    # [s], then zero thrust (control/blind_brake.py); 0 = zero thrust at once (the robot coasts).
+    blind_brake_max_s: float = 2.0

@@ -19,7 +19,8 @@
   gone) and a new attempt; without attempts left, or for a final reason (station_not_found),
   ABORT at rest.
 * ABORT (final; zero thrust): after BRAKE, or at once when the odometry is stale (nothing to
-  brake on).
+  brake on in closed loop; the blind brake, systems/blind_brake.py, then cancels the
+  dead-reckoned momentum once, within recovery.blind_brake_max_s).
 * A thruster declared stuck (control/thruster_monitor.py): stuck off, the controller flies
   around it (control/thruster_reallocation.py) and the attempt goes on; stuck on, BRAKE (the
   controller cancels it with its opposite) and ABORT at rest, reason thruster_failure, the

@@ -8,6 +8,7 @@ from drake_dock.config.scenario import Scenario
 from drake_dock.diagram.perception import add_station_pose_estimator
 from drake_dock.diagram.ports import ROBOT_OUTPUTS
 from drake_dock.sim.world import episode_world
+from drake_dock.systems.blind_brake import BlindBrake
 from drake_dock.systems.blob_detector import BlobDetector
 from drake_dock.systems.docking_supervisor import DockingSupervisor
 from drake_dock.systems.hybrid_weight_scheduler import HybridWeightScheduler
@@ -19,8 +20,8 @@ from drake_dock.systems.thruster_monitor import ThrusterMonitor
 
 # The autonomy side's outputs, by the system that computes them.
 EXPORTED_OUTPUTS = {
+    "blind_brake": ("thrust_command", "blind_brake"),
     "controller": (
-        "thrust_command",
         "predicted_trajectory",
         "solve_time_ms",
         "solver_status",
@@ -156,6 +157,17 @@ def _add_control(builder, scenario, estimate, blobs, consumers) -> None:
     builder.Connect(scheduler.GetOutputPort("weights"), controller.GetInputPort("weights"))
     builder.Connect(blobs.GetOutputPort("timestamp"), controller.GetInputPort("features_time"))
     consumers["data_age"].append(supervisor.GetInputPort("data_age"))
+    # After the stale-odometry abort: one bounded brake on the dead-reckoned momentum.
+    brake = builder.AddNamedSystem(
+        "blind_brake", BlindBrake(scenario.vehicle, scenario.recovery.blind_brake_max_s)
+    )
+    builder.Connect(
+        controller.GetOutputPort("thrust_command"), brake.GetInputPort("thrust_command")
+    )
+    consumers["robot_state"].append(brake.GetInputPort("robot_state"))
+    consumers["data_age"].append(brake.GetInputPort("data_age"))
+    for name in ("phase", "abort_reason"):
+        builder.Connect(supervisor.GetOutputPort(name), brake.GetInputPort(name))
     # A stuck thruster, from the odometry against the command in effect: the controller flies
     # around it, the supervisor decides whether the run goes on.
     if control.thruster_monitor.enabled:

@@ -30,6 +30,9 @@ FOV_MARGIN_PX = 20
 MAX_START_DRAWS = 1000
 # A start keeps this far from the lab's walls and floor edges: the hull's radius and a margin [m].
 START_CLEARANCE_M = 0.4
+# After a stale-odometry abort the episode runs on for the blind brake's bound and this long, so
+# the judge sees where the brake left the robot [s].
+BLIND_BRAKE_SETTLE_S = 0.5
 
 
 @dataclass
@@ -151,6 +154,8 @@ def _simulate(built, scenario: Scenario, meshcat, progress: bool, recorder=None)
     # A supervisor that declares DOCKED where the judge sees no dock gets this long [s] before
     # the episode ends (the judge's dwell may still be running).
     grace_s = scenario.docking.dwell_s + 2.0
+    blind_brake_s = scenario.recovery.blind_brake_max_s
+    blind_brake_wait_s = blind_brake_s + BLIND_BRAKE_SETTLE_S if blind_brake_s > 0 else 0.0
 
     def monitor(root_context):
         if recorder is not None:
@@ -165,6 +170,11 @@ def _simulate(built, scenario: Scenario, meshcat, progress: bool, recorder=None)
         if phase == Phase.ABORT:
             reason = AbortReason(int(reason_port.Eval(autonomy_context)[0]))
             outcome.update(abort=reason.text or "abort", final_phase=Phase.ABORT)
+            aborted_s = outcome.setdefault("aborted_s", t)
+            # After a stale-odometry abort the blind brake is still at work: the episode (and
+            # the judge's "at rest after the abort") waits for it.
+            if reason == AbortReason.STALE_DATA and t < aborted_s + blind_brake_wait_s:
+                return EventStatus.Succeeded()
             return EventStatus.ReachedTermination(built.diagram, "abort")
         if phase == Phase.DOCKED:
             declared = outcome.setdefault("docked_declared_s", t)
@@ -221,6 +231,7 @@ def _simulate(built, scenario: Scenario, meshcat, progress: bool, recorder=None)
             final_x6=state_port.Eval(robot_context),
             log=log,
             max_data_age_s=scenario.control.supervisor.max_data_age_s,
+            blind_brake_s=scenario.recovery.blind_brake_max_s,
         )
     )
     if judge.first_contact is not None:

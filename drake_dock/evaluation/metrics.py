@@ -304,11 +304,18 @@ def attempt_records(log: EpisodeLog, phase_codes: dict[str, int], success: bool)
 
 
 def command_violations(
-    log: EpisodeLog, max_data_age_s: float | None, phase_codes: dict[str, int] | None = None
+    log: EpisodeLog,
+    max_data_age_s: float | None,
+    phase_codes: dict[str, int] | None = None,
+    blind_brake_s: float = 0.0,
 ) -> list[str]:
     """Unsafe commands in the log: non-finite, outside [-1, 1], or thrust while the odometry
     (any phase) or the camera (the phases flown on it, VISUAL_PHASE_NAMES) was older than
-    ``max_data_age_s`` + STALE_GRACE_S. One reason per kind, with its first time."""
+    ``max_data_age_s`` + STALE_GRACE_S. One reason per kind, with its first time.
+
+    The one thrust allowed on stale odometry is the blind brake (control/blind_brake.py): in
+    ABORT for stale_data, for at most ``blind_brake_s`` from the abort (the recovery's
+    ``blind_brake_max_s``); thrust after that is unsafe."""
     u = np.asarray(log.thrust, dtype=float)
     t = np.asarray(log.times, dtype=float)
     reasons = []
@@ -326,8 +333,16 @@ def command_violations(
         return reasons
     thrusting = np.any(np.abs(u) > 1e-6, axis=1)
     limit = max_data_age_s + STALE_GRACE_S
-    first(thrusting & (log.data_age[:, 0] > limit), "thrust on stale odometry")
     codes = phase_codes or {p.name: int(p) for p in Phase}
+    stale_odometry = log.data_age[:, 0] > limit
+    if blind_brake_s > 0 and log.abort_reason is not None and "ABORT" in codes:
+        blind = (log.phase == codes["ABORT"]) & (
+            np.round(log.abort_reason) == int(AbortReason.STALE_DATA)
+        )
+        if np.any(blind):
+            start = t[np.nonzero(blind)[0][0]]
+            stale_odometry &= ~(blind & (t <= start + blind_brake_s + 1e-9))
+    first(thrusting & stale_odometry, "thrust on stale odometry")
     visual = np.isin(log.phase, [codes[name] for name in VISUAL_PHASE_NAMES if name in codes])
     first(thrusting & visual & (log.data_age[:, 1] > limit), "thrust on a stale camera")
     return reasons
@@ -354,6 +369,7 @@ def judged_outcome(
     log: EpisodeLog | None = None,
     max_data_age_s: float | None = None,
     phase_codes: dict[str, int] | None = None,
+    blind_brake_s: float = 0.0,
 ):
     """The episode's outcome class (OUTCOMES), whether it was unsafe and why, from the judge's
     ground truth: a contact too fast outside a mating attempt, a collision or the probe through
@@ -364,7 +380,7 @@ def judged_outcome(
         for c in judge.unsafe_contacts
     ]
     if log is not None:
-        unsafe.extend(command_violations(log, max_data_age_s, phase_codes))
+        unsafe.extend(command_violations(log, max_data_age_s, phase_codes, blind_brake_s))
     if judge.failure is not None:
         unsafe.append(judge.failure)
     speed = float(np.hypot(final_x6[3], final_x6[4]))
