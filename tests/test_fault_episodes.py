@@ -58,7 +58,9 @@ def test_a_stuck_off_thruster_is_flown_around_and_the_robot_docks():
     )
     metrics, log = result.metrics, result.log
     mode, index, _, when, _ = metrics["thruster_fault"].split()
-    assert (mode, index) == ("stuck_off", "1") and 3.0 < float(when) < 4.6
+    # Declared within 2.6 s: the window (0.8 s), the persistence (0.3 s), and the windows in which
+    # the commanded thruster was fully open ("dead" and "its opposite stuck open" look alike).
+    assert (mode, index) == ("stuck_off", "1") and 3.0 < float(when) < 5.6
     assert metrics["outcome"] == "docked", metrics["abort_reason"]
     # Pair 0 pushes one way only after the detection (its "-" thruster is dead).
     assert np.all(log.thrust[log.times > float(when) + 0.2, 0] >= 0.0)

@@ -370,6 +370,28 @@ def test_a_missed_mating_brakes_and_retries():
     assert logic.state.after_brake == Phase.RETREAT
 
 
+@pytest.mark.parametrize(
+    "offset, dyaw_deg, fails",
+    [
+        (np.array([0.04, 0.0]), 8.0, True),  # 4 cm short of the seat, pivoted 8 deg
+        (np.array([0.04, 0.035]), 0.0, True),  # 3.5 cm off the axis
+        (np.array([0.04, 0.01]), 2.0, False),  # within what an approach can still correct
+        (np.array([0.10, 0.0]), 8.0, False),  # not near the seat yet
+    ],
+)
+def test_near_the_seat_too_far_off_axis_or_heading_is_a_missed_mating(offset, dyaw_deg, fails):
+    logic = _in_dock()
+    docked = docked_robot_pose_W(STATION)
+    c, s = np.cos(STATION[2]), np.sin(STATION[2])
+    along, across = np.array([c, s]), np.array([-s, c])
+    xy = docked[:2] + offset[0] * along + offset[1] * across
+    pose = _pose6(np.array([xy[0], xy[1], docked[2] + np.radians(dyaw_deg)]))
+    phase = logic.step(1.0, _inputs(pose))
+    assert (phase == Phase.BRAKE) == fails
+    if fails:
+        assert logic.reason == AbortReason.MISSED_MATING
+
+
 def test_a_dock_attempt_has_a_time_limit():
     logic = _in_dock()
     aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))

@@ -102,6 +102,22 @@ def test_the_stuck_thruster_and_its_mode_are_named(index, mode):
     assert monitor.fault.time_s < 1.6  # window 0.8 s + persistence 0.3 s (+ a tick or two)
 
 
+@pytest.mark.parametrize("dead", range(8))
+def test_a_fully_open_thruster_that_does_nothing_is_ambiguous_until_it_is_not(dead):
+    from drake_dock.control.thruster_monitor import best_hypothesis, thruster_unit_wrenches
+
+    cfg = ThrusterMonitorConfig()
+    openings = np.zeros(8)
+    openings[dead] = 1.0
+    rho = -thruster_unit_wrenches()[dead]  # exactly what thruster `dead` should have pushed
+    # Dead, or its opposite stuck open: the same residual; nothing is declared.
+    assert best_hypothesis(rho, openings, cfg) is None
+    # Half open, the amplitude tells them apart: stuck off.
+    openings[dead] = 0.5
+    hypothesis = best_hypothesis(0.5 * rho, openings, cfg)
+    assert (hypothesis.index, hypothesis.mode) == (dead, STUCK_OFF)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_a_healthy_robot_that_is_not_the_model_raises_nothing(seed):
     rng = np.random.default_rng(seed + 100)
@@ -117,6 +133,26 @@ def test_no_evidence_is_gathered_near_the_seat():
         x[3] += 0.02
         assert monitor.update(0.1 * k, x, np.zeros(4), excluded=True) is None
     assert len(monitor.samples) == 0
+
+
+def test_near_the_seat_means_the_probe_tip_at_the_funnel_not_a_small_gap():
+    from drake_dock.station.contact import probe_tip_offset_m, tip_near_funnel
+    from drake_dock.station.geometry import docked_robot_pose_W
+
+    station = np.array([0.0, 0.0, 0.0])
+    docked = docked_robot_pose_W(station)  # the robot's camera looks along -x at the station
+
+    def at(dx, dy, dyaw_deg=0.0):
+        return np.array([docked[0] + dx, docked[1] + dy, docked[2] + np.radians(dyaw_deg), 0, 0, 0])
+
+    assert tip_near_funnel(at(0.0, 0.0), station, VEHICLE, 0.01)  # mated
+    assert tip_near_funnel(at(0.04, 0.02), station, VEHICLE, 0.01)  # entering the mouth
+    assert not tip_near_funnel(at(0.08, 0.0), station, VEHICLE, 0.01)  # 8 cm out
+    # A small gap but 10 cm to the side: the tip is beside the funnel, evidence counts.
+    assert not tip_near_funnel(at(0.02, 0.10), station, VEHICLE, 0.01)
+    # Pivoted about the probe: the centre 10 cm off, the tip still in the bore.
+    yaw = np.degrees(np.arcsin(0.10 / probe_tip_offset_m(VEHICLE)))
+    assert tip_near_funnel(at(0.02, 0.10, yaw), station, VEHICLE, 0.01)
 
 
 def test_commanded_openings_split_each_pair():

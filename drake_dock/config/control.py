@@ -74,6 +74,13 @@ class SupervisorConfig:
     max_data_age_s: float = 0.5
     # Missed mating: the estimate puts the probe in contact, not mated, for longer than this [s].
     missed_mating_timeout_s: float = 1.5
+    # Missed mating too: within seat_approach_m of the seat (the estimate's gap [m]) the robot is
+    # more than these off the docking axis [m] or its heading [deg]. Docking comes in at ~2 mm and
+    # ~0.2 deg; a robot pushed off there (a stuck valve pivoting it about the probe in the
+    # funnel) cannot mate, and only backing off lets the thruster monitor see why.
+    seat_approach_m: float = 0.06
+    seat_approach_max_lateral_m: float = 0.03
+    seat_approach_max_yaw_deg: float = 6.0
     # A DOCK attempt longer than this fails [s].
     dock_timeout_s: float = 40.0
     # BRAKE ends when the robot has rested this long [s] (planar speed [m/s] and yaw rate
@@ -107,9 +114,16 @@ class ThrusterMonitorConfig:
     min_explained: float = 0.7
     # ... for this long in a row [s]: the thruster is then declared failed (latched).
     persist_s: float = 0.3
-    # No evidence is gathered while the probe is this close to the docking seat (the estimate's
-    # gap [m]): the contact and the magnet push the robot as a thruster would.
-    contact_exclusion_m: float = 0.06
+    # No hypothesis counts while one of the other mode explains within this share as much: with
+    # a thruster commanded fully open, "dead" and "its opposite stuck open" predict the same
+    # residual (control/thruster_monitor.best_hypothesis).
+    ambiguity: float = 0.05
+    # No evidence is gathered while the estimate puts the probe tip within this distance of the
+    # station funnel's volume [m] (throat to mouth, within the bore: 4 cm in front of the seat
+    # on the axis): the contact and the magnet push the robot there as a thruster would.
+    # Outside it there is evidence even at a small gap: a stuck valve near the seat drags the
+    # robot sideways out of the funnel (a gap-only exclusion of 6 cm never saw it).
+    contact_exclusion_m: float = 0.01
 
 
 @dataclass

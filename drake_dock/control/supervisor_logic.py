@@ -12,7 +12,8 @@
 * DOCKED: from the estimate, cones mated (lateral, yaw, gap, speed within the scenario's
   DockingTolerances, the judge's) for their dwell. Final.
 * A failure in ALIGN/DOCK (features lost, pose lost, solver failures, FOV slack, stale camera, a
-  missed mating: touching but not mated for ``missed_mating_timeout_s``, a DOCK attempt longer
+  missed mating: touching but not mated for ``missed_mating_timeout_s``, or near the seat but
+  off its axis or heading beyond ``seat_approach_max_*``, a DOCK attempt longer
   than ``dock_timeout_s``) -> BRAKE: the controller stops the robot on odometry. At rest, with
   attempts left (``recovery.max_attempts`` tries in all), RETREAT to the aligned pose of the last
   known station (the FOV constraint re-acquires it), then ALIGN (or SEARCH when the estimate is
@@ -351,7 +352,21 @@ class SupervisorLogic:
         touching = mem.touching_since
         if touching is not None and t - touching > cfg.missed_mating_timeout_s:
             return AbortReason.MISSED_MATING
+        if mem.last_station is not None and self._off_the_seat(x6, mem.last_station):
+            return AbortReason.MISSED_MATING
         return AbortReason.NONE
+
+    def _off_the_seat(self, x6, station_xy_yaw) -> bool:
+        """Near the seat but too far off the docking axis or heading to mate from there."""
+        cfg = self.cfg
+        e = docking_errors(x6, station_xy_yaw)
+        return bool(
+            e.gap_m <= cfg.seat_approach_m
+            and (
+                abs(e.lateral_m) > cfg.seat_approach_max_lateral_m
+                or abs(e.yaw_deg) > cfg.seat_approach_max_yaw_deg
+            )
+        )
 
     # --- phases ------------------------------------------------------------------------------
     def _search(self, t, inp, x6, n_valid):

@@ -118,23 +118,33 @@ def normalised_residual(samples: np.ndarray, vehicle: VehicleParams, end: int) -
 
 def best_hypothesis(rho: np.ndarray, openings: np.ndarray, cfg: ThrusterMonitorConfig):
     """The hypothesis (Hypothesis) that explains the residual ``rho`` best among those large
-    enough, given the thrusters' mean commanded openings (8); None when none qualifies."""
+    enough, given the thrusters' mean commanded openings (8); None when none qualifies.
+
+    One ambiguity is physical: while a thruster is commanded fully open, "it is dead" (stuck off)
+    and "its opposite is stuck open" predict the same residual. Either reading could be wrong
+    (a stuck-on thruster taken for a stuck-off one would be flown around with the one thruster
+    that could counter it), so when the opposite thruster in the other mode explains within
+    ``ambiguity`` (share of the residual) as much, the window declares nothing: the commands
+    change (the plan, the valves' pulses) and a later window tells them apart."""
     wrenches = thruster_unit_wrenches()
     total = float(rho @ rho)
     if total <= 0.0:
         return None
-    best, best_cost = None, np.inf
+    candidates = []
     for j in range(8):
         for mode, amplitude in ((STUCK_ON, 1.0 - openings[j]), (STUCK_OFF, -openings[j])):
             if abs(amplitude) < cfg.min_amplitude:
                 continue
             error = rho - amplitude * wrenches[j]
-            cost = float(error @ error)
-            if cost < best_cost:
-                best, best_cost = Hypothesis(j, mode, abs(amplitude), 1.0 - cost / total), cost
-    if best is None or best.explained < cfg.min_explained:
+            explained = 1.0 - float(error @ error) / total
+            candidates.append(Hypothesis(j, mode, abs(amplitude), explained))
+    if not candidates:
         return None
-    return best
+    best = max(candidates, key=lambda h: h.explained)
+    rivals = [h.explained for h in candidates if h.index == best.index ^ 1 and h.mode != best.mode]
+    if rivals and max(rivals) >= best.explained - cfg.ambiguity:
+        return None
+    return best if best.explained >= cfg.min_explained else None
 
 
 class ThrusterMonitor:

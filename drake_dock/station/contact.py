@@ -119,6 +119,17 @@ def tip_in_funnel(tip_x_S: float, tip_y_S: float) -> bool:
     )
 
 
+def tip_near_funnel(x6, station_xy_yaw, vehicle: VehicleParams, margin_m: float) -> bool:
+    """Is the probe tip of a robot at ``x6`` (map) within ``margin_m`` of the funnel's volume,
+    where the contact model (and the magnet, inside it) can push the robot?"""
+    state = sg.state_in_station(x6, station_xy_yaw)
+    tip = probe_tip_S(state, probe_tip_offset_m(vehicle))
+    if not sg.GUIDE_BASE_X_M - margin_m <= tip.x <= sg.GUIDE_MOUTH_X_M + margin_m:
+        return False
+    x = min(max(tip.x, sg.GUIDE_BASE_X_M), sg.GUIDE_MOUTH_X_M)
+    return abs(tip.y) < funnel_radius_m(x) + margin_m
+
+
 def probe_tip_S(state_S, tip_offset_m: float) -> ProbeTip:
     """Probe tip of a robot whose planar state in S is ``state_S`` = [x, y, yaw, vx, vy, omega]
     (:func:`drake_dock.station.geometry.state_in_station`); the tip is ``tip_offset_m`` along the

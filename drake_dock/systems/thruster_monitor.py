@@ -14,7 +14,7 @@ from drake_dock.control.supervisor_logic import station_xy_yaw_from_estimate
 from drake_dock.control.thruster_monitor import MODE_CODES, MODES_BY_CODE, ThrusterFault
 from drake_dock.control.thruster_monitor import ThrusterMonitor as MonitorLogic
 from drake_dock.perception.pose_estimate import StationPoseEstimate
-from drake_dock.station.docking import docking_errors
+from drake_dock.station.contact import tip_near_funnel
 from drake_dock.vehicle.dynamics import VehicleParams
 
 NO_FAULT = (-1.0, 0.0, -1.0)
@@ -46,6 +46,7 @@ class ThrusterMonitor(LeafSystem):
     def __init__(self, vehicle: VehicleParams, config: ThrusterMonitorConfig):
         super().__init__()
         self._config = config
+        self._vehicle = vehicle
         self._logic = MonitorLogic(vehicle, config)
         self._state_port = self.DeclareVectorInputPort("robot_state", 6)
         self._command = self.DeclareVectorInputPort("thrust_command", 4)
@@ -72,7 +73,7 @@ class ThrusterMonitor(LeafSystem):
         station = station_xy_yaw_from_estimate(self._station.Eval(context))
         if station is None:
             return False
-        return docking_errors(x6, station).gap_m <= self._config.contact_exclusion_m
+        return tip_near_funnel(x6, station, self._vehicle, self._config.contact_exclusion_m)
 
     def _update(self, context, state):
         logic = copy.deepcopy(self.monitor(context))
