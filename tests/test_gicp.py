@@ -189,3 +189,37 @@ def test_nearest_distances_match_scipy(model):
     queries = model.points[rng.choice(len(model.points), 300)] + rng.normal(0, 0.01, (300, 3))
     expected, _ = cKDTree(model.points).query(queries)
     np.testing.assert_allclose(model.nearest_distances(queries), expected, atol=1e-9)
+
+
+def test_the_inlier_distance_grows_with_the_predicted_depth_noise(model, view):
+    from drake_dock.perception.gicp import inlier_distance
+
+    cloud, X_WO, K = view
+    points = cloud.tracking_points_W
+    config = GicpConfig(depth_sigma_at_1m_m=0.0048)  # sim.yaml's stereo sigma_d / (f b)
+    # Independent: the depth of each point along the optical axis, sigma = s1 z^2, RMS.
+    z = np.array([(p - X_WO[:3, 3]) @ X_WO[:3, 2] for p in points])
+    rms = math.sqrt(float(np.mean((0.0048 * z**2) ** 2)))
+    assert inlier_distance(points, config, (X_WO, K)) == pytest.approx(max(0.02, rms))
+    far = points + 1.3 * (points - X_WO[:3, 3])  # the same cloud pushed out to ~2.3x the range
+    assert inlier_distance(far, config, (X_WO, K)) > 0.02
+    # Without a camera pose or a noise model: the fixed distance.
+    assert inlier_distance(far, config) == 0.02
+    assert inlier_distance(far, GicpConfig(), (X_WO, K)) == 0.02
+
+
+def test_a_right_pose_on_far_stereo_noise_keeps_its_fitness(model, view):
+    cloud, X_WO, K = view
+    rng = np.random.default_rng(3)
+    points = cloud.tracking_points_W
+    # Depth noise as at 3.3 m (5 cm along each point's line of sight), on the true pose.
+    rays = points - X_WO[:3, 3]
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    noisy = points + rays * rng.normal(0.0, 0.05, size=(len(points), 1))
+    fixed = alignment_quality(noisy, model, np.eye(4), 0.02)[0]
+    sigma_at_1m = 0.05 / float(np.mean(((points - X_WO[:3, 3]) @ X_WO[:3, 2]) ** 2))
+    grown = refine(
+        noisy, model, np.eye(4), GicpConfig(depth_sigma_at_1m_m=sigma_at_1m), (X_WO, K), True
+    )
+    assert fixed < 0.5  # what lost the track at once
+    assert grown.fitness > 0.6

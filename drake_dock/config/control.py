@@ -174,11 +174,13 @@ class ControlConfig:
     max_yaw_rate_rad_s: float = 0.3
     # In DOCK the linear speed limit shrinks near the docked pose: |v| <= gain * distance [1/s],
     # never below approach_min_speed_m_s [m/s] (keeps the closing speed at contact low). 0 = off.
-    # 0.5 /s and 4 mm/s: the last 3 cm slow down (1 cm/s at 2 cm, 5 mm/s at 1 cm) so the image
-    # converges before the cones touch, and the approach above them is faster; against 0.25 /s
-    # and 15 mm/s (a flat 1.5 cm/s below 6 cm) on sim.yaml seeds 0-2: docking 20.2-21.2 s
-    # instead of 24.0-24.8 s, features before contact 9.2-10.2 px instead of 14.2-14.9 px.
-    approach_speed_gain_per_s: float = 0.5
+    # 4 mm/s (was 15 mm/s, a flat 1.5 cm/s below 6 cm): the last centimetres slow down (5 mm/s
+    # at 2 cm) so the image converges before the cones touch; sim.yaml seed 0: features in the
+    # 2 s before contact 8.5 px instead of 14.9, position 11 mm instead of 20, docking 29.4 s
+    # instead of 24.6. A gain of 0.5 /s docked faster on sim.yaml's starts (20-21 s) but flew the
+    # last 30 cm at 15 cm/s and lost the fiducials at 14 cm three times in a row from an envelope
+    # start (seed 1) that 0.25 /s docks at the first attempt.
+    approach_speed_gain_per_s: float = 0.25
     approach_min_speed_m_s: float = 0.004
     # FOV cone (5.5): half-angle theta_max [deg] about the camera axis, aimed at the station's
     # fiducial centroid; slack cost sigma = 0.5 Z zeta^2 + z zeta (2.65), Z and z per step.

@@ -185,8 +185,14 @@ class GicpConfig:
     # Neighbours for the per-point covariances (2.29).
     covariance_neighbours: int = 10
     # A point is an inlier if closer than this to the model after refinement [m]; fitness is the
-    # inlier fraction of the data points.
+    # inlier fraction of the data points. With the camera pose known the distance grows to
+    # inlier_noise_sigmas times the cloud's predicted depth noise (RMS of depth_sigma_at_1m_m z^2
+    # over its points) when that is more: stereo depth scatters by 5 cm at 3.3 m, and with a fixed
+    # 2 cm a right estimate there had fitness 0.42-0.58 and tracking was lost at once.
     inlier_distance_m: float = 0.02
+    inlier_noise_sigmas: float = 1.0
+    # Depth noise at 1 m [m] (None: the scenario camera's, config.scenario.perception_config).
+    depth_sigma_at_1m_m: float | None = None
     # Tracking is lost when fitness drops below this [-] ...
     min_fitness: float = 0.5
     # ... or when the estimate jumps farther than physically possible since the last good one:

@@ -446,11 +446,14 @@ def predicted_depth_sigma_at_1m(camera: CameraParams, noise: NoiseConfig) -> flo
 
 
 def perception_config(scenario: Scenario) -> PerceptionConfig:
-    """``scenario.perception`` with what it leaves to the camera filled in: GO-ICP's predicted
-    depth noise (``goicp.depth_sigma_at_1m_m`` None -> :func:`predicted_depth_sigma_at_1m`)."""
+    """``scenario.perception`` with what it leaves to the camera filled in: GO-ICP's and GICP's
+    predicted depth noise (``depth_sigma_at_1m_m`` None -> :func:`predicted_depth_sigma_at_1m`)."""
     config = scenario.perception
-    if config.goicp.depth_sigma_at_1m_m is not None:
-        return config
     sigma = predicted_depth_sigma_at_1m(scenario.camera, scenario.noise)
-    goicp = dataclasses.replace(config.goicp, depth_sigma_at_1m_m=sigma)
-    return dataclasses.replace(config, goicp=goicp)
+    if config.goicp.depth_sigma_at_1m_m is None:
+        goicp = dataclasses.replace(config.goicp, depth_sigma_at_1m_m=sigma)
+        config = dataclasses.replace(config, goicp=goicp)
+    if config.gicp.depth_sigma_at_1m_m is None:
+        gicp = dataclasses.replace(config.gicp, depth_sigma_at_1m_m=sigma)
+        config = dataclasses.replace(config, gicp=gicp)
+    return config

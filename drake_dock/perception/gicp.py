@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit
 
 from drake_dock.config.perception import GicpConfig
+from drake_dock.perception.goicp import predicted_depth_rms
 from drake_dock.station import geometry as sg
 from drake_dock.station.model_cloud import station_model_cloud
 
@@ -311,6 +312,16 @@ def alignment_quality(
     return fitness, rmse
 
 
+def inlier_distance(data_W: np.ndarray, config: GicpConfig, view=None) -> float:
+    """The fitness's inlier distance [m]: ``inlier_distance_m``, or ``inlier_noise_sigmas`` times
+    the RMS depth noise predicted for the points (seen from the camera of ``view`` = (X_WO, K))
+    when that is more."""
+    if view is None or not config.depth_sigma_at_1m_m or config.inlier_noise_sigmas <= 0:
+        return config.inlier_distance_m
+    noise = predicted_depth_rms(data_W, view[0], config.depth_sigma_at_1m_m)
+    return max(config.inlier_distance_m, config.inlier_noise_sigmas * noise)
+
+
 def refine(
     data_W: np.ndarray,
     model: GicpModel,
@@ -376,7 +387,7 @@ def refine(
             break
         X_SW = X_new
     fitness, rmse = alignment_quality(
-        data, model, X_SW, config.inlier_distance_m, config.num_threads
+        data, model, X_SW, inlier_distance(data, config, view), config.num_threads
     )
     return GicpResult(
         X_SW, fitness, rmse, converged, iterations, time.perf_counter() - start, len(data)

@@ -237,7 +237,9 @@ class GicpTracker(LeafSystem):
         if result.fitness < g.min_fitness:
             self._count_bad(new, f"fitness {result.fitness:.2f} < {g.min_fitness:.2f}")
             return
-        if not plausible_motion(
+        # The first refinement of an adopted GO-ICP pose may move it by that pose's own error
+        # (several cm, several deg at range); only tracking updates must move plausibly.
+        if request.tracking and not plausible_motion(
             request.X_WS_prev,
             X_WS,
             t - new.last_good_s,
