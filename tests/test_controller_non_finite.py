@@ -183,3 +183,22 @@ def test_compiled_model_equals_the_reference_inside_its_domain():
     normalized = (Zr[:, 6:14].reshape(-1, 4, 2) - K[:2, 2]) / np.diag(K)[:2]
     assert np.abs(normalized).max() < MAX_NORMALIZED_COORD  # the case stays inside the domain
     np.testing.assert_allclose(rk4_rollout_fast(z0, U, 0.2, PARAMS, K, jacobians=False), Zr)
+
+
+def test_a_lost_estimate_is_flown_on_the_last_valid_one_not_a_failure():
+    system, context = _controller_with(_good_inputs())
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.01)
+    with_estimate = _outputs(system, context)
+    system.GetInputPort("station_pose_estimate").FixValue(context, StationPoseEstimate())
+    simulator.AdvanceTo(0.08)
+    without = _outputs(system, context)
+    assert without["solver_status"][0] == STATUS_OK and without["solver_failures"][0] == 0
+    # The same station, the same plan shape: the command barely changes in one tick.
+    assert np.linalg.norm(without["thrust_command"] - with_estimate["thrust_command"]) < 0.3
+    # Never an estimate at all: no station to fly on (a failed tick).
+    inputs = _good_inputs()
+    inputs["station_pose_estimate"] = StationPoseEstimate()
+    system, context = _controller_with(inputs)
+    Simulator(system, context).AdvanceTo(0.01)
+    assert _outputs(system, context)["solver_status"][0] == STATUS_BAD_INPUT

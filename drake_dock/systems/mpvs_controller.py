@@ -47,6 +47,10 @@ class ControllerState:
     fov_slack: float = 0.0
     # Predicted planar states of the plan (N + 1, 6).
     trajectory: np.ndarray | None = None
+    # The last valid station pose estimate (x, y, yaw; None: none yet). The station does not
+    # move in the map: while the tracker has lost it (the supervisor's pose_lost_timeout_s
+    # decides when that ends the attempt) the controller flies on it.
+    last_station: np.ndarray | None = None
     # features_time input as of the latest update [s] (-1 unknown).
     features_time: float = -1.0
     # The latest solve was slowed by a solver_stall fault: the solver is busy until effective_s
@@ -193,10 +197,13 @@ class MpvsController(LeafSystem):
         if self._thruster.HasValue(context):
             fault = fault_from_vector(self._thruster.Eval(context))
         policy.u_lower, policy.u_upper = command_bounds(fault) if fault else (None, None)
+        station = station_xy_yaw_from_estimate(self._station.Eval(context), finite_only=False)
+        if station is None:
+            station = old.last_station
         out: ControlOutput = policy.step(
             context.get_time(),
             self._state_port.Eval(context),
-            station_xy_yaw_from_estimate(self._station.Eval(context), finite_only=False),
+            station,
             self._features.Eval(context),
             self._depths.Eval(context),
             self._valid.Eval(context) > 0.5,
@@ -222,8 +229,16 @@ class MpvsController(LeafSystem):
             fov_slack=float(out.fov_slack),
             trajectory=np.nan_to_num(out.Z_pred[:, :6]),
             features_time=features_time,
+            last_station=station_to_keep(station, old.last_station),
         )
         state.get_mutable_abstract_state(self._state).set_value(new)
+
+
+def station_to_keep(station, last):
+    """The station pose to keep for updates without an estimate: this one when finite."""
+    if station is None or not np.all(np.isfinite(station)):
+        return last
+    return np.array(station, dtype=float)
 
 
 def make_controller(
