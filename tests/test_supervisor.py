@@ -392,6 +392,23 @@ def test_near_the_seat_too_far_off_axis_or_heading_is_a_missed_mating(offset, dy
         assert logic.reason == AbortReason.MISSED_MATING
 
 
+def test_in_dock_a_lost_pose_is_no_failure_while_the_fiducials_are_seen():
+    logic = _in_dock()
+    docked = docked_robot_pose_W(STATION)
+    c, s = np.cos(STATION[2]), np.sin(STATION[2])
+    near = _pose6(docked + np.array([0.02 * c, 0.02 * s, 0.0]))  # 2 cm short of the seat
+    t = 1.0
+    while t < 1.0 + 3 * CFG.pose_lost_timeout_s:
+        assert logic.step(t, _inputs(near, station=None)) == Phase.DOCK
+        t += DT
+    # The fiducials lost too: the attempt fails (after their own timeout).
+    while logic.phase == Phase.DOCK and t < 10.0:
+        logic.step(t, _inputs(near, station=None, valid=2))
+        t += DT
+    assert logic.phase == Phase.BRAKE
+    assert logic.reason in (AbortReason.FEATURES_LOST, AbortReason.POSE_LOST)
+
+
 def test_a_dock_attempt_has_a_time_limit():
     logic = _in_dock()
     aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))

@@ -338,8 +338,15 @@ class SupervisorLogic:
         # ALIGN and DOCK.
         if inp.data_age[1] > cfg.max_data_age_s:
             return AbortReason.CAMERA_STALE
-        if mem.pose_lost_since is not None and t - mem.pose_lost_since > cfg.pose_lost_timeout_s:
-            return AbortReason.POSE_LOST
+        # In DOCK the fiducials carry the last centimetres: near the seat the panel is too close
+        # for the depth camera and the station's cloud thins out, while the station has not moved
+        # in the map (the controller flies on its last estimate). Lost there, the pose is a
+        # failure only with the fiducials lost too (features_lost).
+        seen = int(np.count_nonzero(inp.features_valid)) >= cfg.features_min_valid
+        pose_lost = mem.pose_lost_since is not None
+        if pose_lost and t - mem.pose_lost_since > cfg.pose_lost_timeout_s:
+            if not (phase == Phase.DOCK and seen):
+                return AbortReason.POSE_LOST
         if inp.fov_slack > cfg.max_fov_slack:
             return AbortReason.FOV_SLACK
         if phase != Phase.DOCK:
