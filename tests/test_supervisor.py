@@ -312,7 +312,8 @@ def test_brake_gives_up_waiting_for_rest_after_its_timeout():
 
 
 def test_search_settles_then_turns_at_its_rate_and_gives_up_after_its_budget():
-    logic = SupervisorLogic(CFG)
+    cfg = dataclasses.replace(CFG, search_step_deg=0.0)  # a continuous turn
+    logic = SupervisorLogic(cfg)
     x6 = _pose6([1.9, 0.25, 0.1])
     t = 0.0
     while t < CFG.search_settle_s - 1e-9:
@@ -337,6 +338,45 @@ def test_search_settles_then_turns_at_its_rate_and_gives_up_after_its_budget():
     assert logic.reason == AbortReason.STATION_NOT_FOUND and not logic.reason.recoverable
     _rest_steps(logic, t + 2 * DT, yaw, _inputs(yaw, station=None))
     assert logic.phase == Phase.ABORT and logic.attempt == 1
+
+
+def test_search_stops_after_each_step_until_a_registration_of_the_view_there():
+    logic = SupervisorLogic(CFG)
+    x6 = _pose6([1.9, 0.25, 0.1])
+    step, rate = np.radians(CFG.search_step_deg), np.radians(CFG.search_rate_deg_s)
+    t, count = 0.0, 5
+    while t < CFG.search_settle_s + step / rate + 2 * DT:  # settle, then one step
+        logic.step(t, _inputs(x6, station=None, registrations=count))
+        t += DT
+    assert logic.reference[2] == pytest.approx(0.1 + step) and logic.reference[5] == 0.0
+    # Looking: one registration finishing (of a frame taken while turning) is not enough ...
+    count += 1
+    for _ in range(20):
+        logic.step(t, _inputs(x6, station=None, registrations=count))
+        t += DT
+    assert logic.reference[2] == pytest.approx(0.1 + step) and logic.reference[5] == 0.0
+    # ... the next one (of a frame taken here) is: the next step turns.
+    count += 1
+    logic.step(t, _inputs(x6, station=None, registrations=count))
+    logic.step(t + DT, _inputs(x6, station=None, registrations=count))
+    assert logic.reference[5] == pytest.approx(rate)
+    assert logic.reference[2] > 0.1 + step
+
+
+def test_search_without_a_registration_count_dwells_after_each_step():
+    logic = SupervisorLogic(CFG)
+    x6 = _pose6([1.9, 0.25, 0.1])
+    step, rate = np.radians(CFG.search_step_deg), np.radians(CFG.search_rate_deg_s)
+    t = 0.0
+    turn_end = CFG.search_settle_s + step / rate
+    yaws = []
+    while t < turn_end + CFG.search_dwell_s + 1.0:
+        logic.step(t, _inputs(x6, station=None))
+        yaws.append((t, logic.reference[2], logic.reference[5]))
+        t += DT
+    dwelling = [(y, w) for tt, y, w in yaws if turn_end + DT < tt < turn_end + CFG.search_dwell_s]
+    assert dwelling and all(y == pytest.approx(0.1 + step) and w == 0 for y, w in dwelling)
+    assert yaws[-1][2] == pytest.approx(rate) and yaws[-1][1] > 0.1 + step
 
 
 def test_search_turns_the_short_way_towards_the_last_known_station():

@@ -48,7 +48,14 @@ class SupervisorConfig:
     # at this rate [deg/s]; give up (station_not_found) after this long in SEARCH [s].
     search_settle_s: float = 3.0
     search_rate_deg_s: float = 10.0
-    search_budget_s: float = 60.0
+    search_budget_s: float = 120.0
+    # Stop and look: turn this far [deg] (less than the camera's 65 deg field of view), then hold
+    # the heading until GO-ICP has registered a cloud taken there, or for search_dwell_s [s] when
+    # its count is not known, at most search_look_timeout_s [s]. 0: a continuous turn (which,
+    # while a registration ran into its budget for several seconds, turned past the station).
+    search_step_deg: float = 40.0
+    search_dwell_s: float = 4.0
+    search_look_timeout_s: float = 30.0
     # Aligned pose: robot centre this far in front of the docked pose along the station's +x [m].
     align_standoff_m: float = 0.9
     # ALIGN -> DOCK when within these tolerances of the aligned pose [m], [deg], [m/s].

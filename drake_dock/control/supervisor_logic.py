@@ -1,9 +1,10 @@
 """Docking supervisor logic: SEARCH -> ALIGN -> DOCK -> DOCKED, with brake, retreat and retry.
 
 * SEARCH: no verified station pose yet. Hold the position on odometry for ``search_settle_s``
-  (GO-ICP may be running on the current view), then turn in place at ``search_rate_deg_s``
-  (towards the last known station, if any) until a verified pose arrives (-> ALIGN), or end
-  after ``search_budget_s`` (station_not_found: brake, then ABORT).
+  (GO-ICP may be running on the current view), then turn in place in steps of
+  ``search_step_deg`` at ``search_rate_deg_s`` (towards the last known station, if any),
+  looking after each step until GO-ICP has registered a cloud taken there, until a verified
+  pose arrives (-> ALIGN), or end after ``search_budget_s`` (station_not_found: brake, ABORT).
 * ALIGN (PBVS): reference = the aligned pose, ``align_standoff_m`` in front of the docked pose
   along the station's +x, from the pose estimate.
 * DOCK (hybrid): reference = the intermediate pose between the aligned and the docked pose (6.1.2),
@@ -157,6 +158,8 @@ class SupervisorInputs:
     data_age: np.ndarray = field(default_factory=lambda: np.zeros(2))
     # A thruster declared stuck on (the monitor's): the run ends (BRAKE, then ABORT).
     thruster_stuck_on: bool = False
+    # Registrations GO-ICP has completed so far (the initializer's count; None: not known).
+    registrations: int | None = None
 
 
 @dataclass
@@ -198,6 +201,12 @@ class SupervisorState:
     touching_since: float | None = None
     # BRAKE's odometry velocity samples (t, vx, vy, yaw rate) over the last rest_dwell_s.
     rest_window: list = field(default_factory=list)
+    # SEARCH's stop-and-look: steps turned so far, when the current step began turning [s], and
+    # since when / from which registration count it has been looking (None: turning).
+    search_steps: int = 0
+    step_start_s: float = 0.0
+    looking_since: float | None = None
+    looking_from: int | None = None
     # First time each phase was entered [s], and every phase change in order.
     phase_start_time: dict = field(default_factory=dict)
     transitions: list = field(default_factory=list)
@@ -249,6 +258,8 @@ class SupervisorLogic:
         mem.transitions.append(Transition(t, phase, mem.attempt, reason))
         mem.mated_since = mem.touching_since = None
         mem.rest_window = []
+        mem.search_steps, mem.looking_since, mem.looking_from = 0, None, None
+        mem.step_start_s = t + self.cfg.search_settle_s  # (SEARCH's first step)
         if x6 is not None:
             mem.hold = np.asarray(x6[:3], dtype=float).copy()
         if phase == Phase.DOCK:
@@ -383,14 +394,47 @@ class SupervisorLogic:
             aligned = aligned_pose_W(mem.last_station, cfg.align_standoff_m)
             mem.reference = np.concatenate([aligned, np.zeros(3)])
             return
-        turning_s = max(0.0, t - mem.entered_s - cfg.search_settle_s)
         rate = np.radians(cfg.search_rate_deg_s)
         if mem.last_station is not None:  # turn the short way towards where the station was
             rate *= np.sign(wrap_angle(facing_yaw(mem.hold, mem.last_station) - mem.hold[2])) or 1
-        yaw = mem.hold[2] + rate * turning_s
+        step = np.radians(cfg.search_step_deg)
+        if t - mem.entered_s < cfg.search_settle_s:
+            offset, omega = 0.0, 0.0
+        elif step <= 0:  # a continuous turn
+            offset = rate * (t - mem.entered_s - cfg.search_settle_s)
+            omega = rate
+        else:
+            offset, omega = self._search_step(t, inp, rate, step)
+        yaw = mem.hold[2] + offset
         yaw = x6[2] + wrap_angle(yaw - x6[2])
-        omega = rate if turning_s > 0 else 0.0
         mem.reference = np.array([mem.hold[0], mem.hold[1], yaw, 0.0, 0.0, omega])
+
+    def _search_step(self, t, inp, rate: float, step: float) -> tuple[float, float]:
+        """Stop and look: turn ``step`` at ``rate``, then hold the heading until GO-ICP has
+        finished a registration of a cloud taken there (the count rises twice: the one running
+        at the stop may be of a frame taken while turning), or for search_dwell_s when the
+        count is not known, at most search_look_timeout_s; then the next step. A registration
+        of a cloud taken while turning sees the station cut by the image border or smeared;
+        and one that runs to its budget takes seconds, in which a continuous turn had passed
+        the station by. Returns the yaw offset from the hold heading and the yaw rate."""
+        cfg, mem = self.cfg, self.state
+        done = mem.search_steps * step * np.sign(rate)
+        if mem.looking_since is None:
+            turned = abs(rate) * max(0.0, t - mem.step_start_s)
+            if turned < step:
+                return done + np.sign(rate) * turned, rate
+            mem.search_steps += 1
+            mem.looking_since, mem.looking_from = t, inp.registrations
+            return mem.search_steps * step * np.sign(rate), 0.0
+        looked = t - mem.looking_since
+        if inp.registrations is None or mem.looking_from is None:
+            finished = looked >= cfg.search_dwell_s
+        else:
+            finished = inp.registrations >= mem.looking_from + 2
+        if finished or looked >= cfg.search_look_timeout_s:
+            mem.looking_since = None
+            mem.step_start_s = t
+        return done, 0.0
 
     def _aim_at_aligned_pose(self) -> np.ndarray:
         """Set the reference to the aligned pose of the last known station (at rest there) and

@@ -74,7 +74,7 @@ class Autonomy(Diagram):
             consumers[name].append(at_frame.GetInputPort(name))
         frame_state = at_frame.GetOutputPort("state_at_frame")
         # Station pose: GO-ICP + GICP on the depth image (5.1)-(5.2), or the oracle.
-        estimate = _add_station_pose(
+        estimate, registrations = _add_station_pose(
             builder, scenario, oracle_station_pose, realtime, consumers, frame_state
         )
         # The four blob fiducials in the colour image (thesis 6.2.2), gated by the estimate.
@@ -86,6 +86,9 @@ class Autonomy(Diagram):
         consumers["frame_time"].append(blobs.GetInputPort("image_time"))
         # Supervisor (phases, references, aborts), weights (5.15)-(5.17), MPVS (5.18)-(5.19).
         _add_control(builder, scenario, estimate, blobs, consumers)
+        if registrations is not None:  # GO-ICP's registrations pace SEARCH's stop-and-look
+            supervisor = builder.GetSubsystemByName("supervisor")
+            builder.Connect(registrations, supervisor.GetInputPort("initial_pose"))
 
         # The robot-side outputs are this side's inputs; its results its outputs.
         for name, ports in consumers.items():
@@ -103,9 +106,10 @@ class Autonomy(Diagram):
 
 
 def _add_station_pose(builder, scenario, oracle: bool, realtime: bool, consumers, frame_state):
-    """The station-pose estimate port (GO-ICP + GICP, or the oracle), its pose vector and, with
-    perception, the exported station cloud (made with ``frame_state``, the robot state at the
-    depth frame's capture)."""
+    """The station-pose estimate port (GO-ICP + GICP, or the oracle) and GO-ICP's registration
+    port (None for the oracle); adds the pose vector and, with perception, the exported station
+    cloud (made with ``frame_state``, the robot state at the depth frame's capture)."""
+    registrations = None
     if oracle:
         system = OracleStationPose(scenario.station_pose.pose_W())
         estimate = builder.AddNamedSystem("oracle_station_pose", system).get_output_port()
@@ -115,10 +119,11 @@ def _add_station_pose(builder, scenario, oracle: bool, realtime: bool, consumers
         builder.Connect(frame_state, estimator.robot_state)
         estimate = estimator.station_pose_estimate
         builder.ExportOutput(estimator.station_cloud, "station_cloud")
+        registrations = estimator.initial_pose
     builder.ExportOutput(estimate, "station_pose_estimate")
     pose_vector = builder.AddNamedSystem("pose_estimate_vector", PoseEstimateVector())
     builder.Connect(estimate, pose_vector.GetInputPort("station_pose_estimate"))
-    return estimate
+    return estimate, registrations
 
 
 def _add_control(builder, scenario, estimate, blobs, consumers) -> None:

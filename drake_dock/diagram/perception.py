@@ -22,9 +22,11 @@ class StationPoseEstimator:
     # Inputs to connect: the depth image (ImageDepth32F) and the robot state (6).
     depth_image: InputPort
     robot_state: InputPort
-    # The StationPoseEstimate and the preprocessed StationCloud.
+    # The StationPoseEstimate, the preprocessed StationCloud, and GO-ICP's latest registration
+    # (a StationPoseEstimate; its ``registrations`` counts them).
     station_pose_estimate: OutputPort
     station_cloud: OutputPort
+    initial_pose: OutputPort
 
 
 def add_station_pose_estimator(
@@ -79,4 +81,5 @@ def add_station_pose_estimator(
         robot_state=preprocessor.GetInputPort("robot_state"),
         station_pose_estimate=estimate,
         station_cloud=cloud,
+        initial_pose=initializer.GetOutputPort("initial_pose"),
     )

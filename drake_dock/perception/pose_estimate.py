@@ -37,6 +37,8 @@ class StationPoseEstimate:
     # GO-ICP attempts, flipped/implausible solutions rejected by verification, and verified
     # solutions rejected because the model does not fit the cloud, so far.
     goicp_attempts: int = 0
+    # Registrations (calls of the initializer, each of one or more attempts) completed so far.
+    registrations: int = 0
     rejected_flips: int = 0
     rejected_fits: int = 0
     # Tracking lost (fitness too low or an impossible jump): a re-initialisation is requested.

@@ -36,6 +36,8 @@ class DockingSupervisor(LeafSystem):
         - station_pose_estimate (StationPoseEstimate)
         - features_valid (4)
         - solver_failures (1; optional, 0 if unconnected)
+        - initial_pose (StationPoseEstimate; optional: GO-ICP's latest registration, whose count
+          paces SEARCH's stop-and-look)
         - fov_slack (1; optional)
         - data_age (2: odometry, camera [s]; optional)
         - thruster_fault (3: the ThrusterMonitor's; optional)
@@ -65,6 +67,9 @@ class DockingSupervisor(LeafSystem):
         self._slack = self.DeclareVectorInputPort("fov_slack", 1)
         self._age = self.DeclareVectorInputPort("data_age", 2)
         self._thruster = self.DeclareVectorInputPort("thruster_fault", 3)
+        self._registration = self.DeclareAbstractInputPort(
+            "initial_pose", AbstractValue.Make(StationPoseEstimate())
+        )
         self._state = self.DeclareAbstractState(AbstractValue.Make(SupervisorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(cfg.period_s, 0.0, self._update)
         ticket = {self.abstract_state_ticket(self._state)}
@@ -96,6 +101,9 @@ class DockingSupervisor(LeafSystem):
             data_age=self._optional(self._age, context, np.zeros(2)),
             thruster_stuck_on=int(round(self._optional(self._thruster, context, NO_FAULT)[1]))
             == MODE_CODES[STUCK_ON],
+            registrations=self._registration.Eval(context).registrations
+            if self._registration.HasValue(context)
+            else None,
         )
         logic.step(context.get_time(), inputs)
         state.get_mutable_abstract_state(self._state).set_value(logic.state)

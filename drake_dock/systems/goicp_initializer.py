@@ -198,6 +198,7 @@ class GoIcpInitializer(LeafSystem):
         """The estimate after an initialisation ``result`` on ``cloud``: a new accepted pose, or
         the current one marked not valid with the reason."""
         attempts = current.goicp_attempts + result.attempts
+        registrations = current.registrations + 1
         flips = current.rejected_flips + result.rejected_flips
         fits = current.rejected_fits + result.rejected_fits
         if result.X_WS is None:
@@ -205,6 +206,7 @@ class GoIcpInitializer(LeafSystem):
                 current,
                 valid=False,
                 goicp_attempts=attempts,
+                registrations=registrations,
                 rejected_flips=flips,
                 rejected_fits=fits,
                 goicp_runtime_s=result.runtime_s,
@@ -221,6 +223,7 @@ class GoIcpInitializer(LeafSystem):
             initialization_id=current.initialization_id + 1,
             goicp_runtime_s=result.runtime_s,
             goicp_attempts=attempts,
+            registrations=registrations,
             rejected_flips=flips,
             rejected_fits=fits,
         )
