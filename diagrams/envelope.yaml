@@ -12,7 +12,7 @@ randomize:
   bearing_deg: [-50.0, 50.0]
   yaw_deg: [-180.0, 180.0]
   redraw_out_of_view: false
-# Search (up to 60 s), a long approach and up to three attempts.
+# Search (up to 120 s, stop and look), a long approach and up to three attempts.
 max_duration_s: 240.0
 weighting: {mode: softmax}
 noise: {depth_sigma_at_1m: 0.002, pixel_sigma: 2.0, dropout: 0.01}

@@ -107,6 +107,28 @@ def test_initialisation_retries_after_a_rejected_fit(monkeypatch):
     assert np.linalg.norm(out.X_WS[:3, 3]) < 0.01
 
 
+def test_an_unconverged_search_is_not_retried_on_the_same_cloud(monkeypatch):
+    """A search that ran into its node budget ends the registration of that cloud (the next
+    cloud is the next try), after one budget, not max_attempts of them."""
+    model = np.array(station_model_cloud(0.025), dtype=float)
+    rng = np.random.default_rng(4)
+    data = model[model[:, 0] > -0.02]
+    data = data[rng.choice(len(data), 150, replace=False)] + rng.normal(0.0, 0.001, (150, 3))
+    X_WO = X_WO_from_robot_state(np.array([2.0, 0.0, 0.0]))
+    real_register = goicp.register
+    calls = []
+
+    def unconverged(data_, model_, params, **kwargs):
+        calls.append(1)
+        result = real_register(data_, model_, params, **kwargs)
+        return dataclasses.replace(result, converged=False, stop_reason="rotation_budget")
+
+    monkeypatch.setattr(goicp, "register", unconverged)
+    out = estimate_initial_pose(data, X_WO, model, GoIcpConfig(planar_prior=True))
+    assert out.X_WS is None and out.attempts == 1 and len(calls) == 1
+    assert "did not converge (rotation_budget)" in out.note
+
+
 def test_fit_thresholds_are_checked():
     config = PerceptionConfig()
     config.verification = dataclasses.replace(

@@ -55,7 +55,7 @@ class SupervisorConfig:
     # while a registration ran into its budget for several seconds, turned past the station).
     search_step_deg: float = 40.0
     search_dwell_s: float = 4.0
-    search_look_timeout_s: float = 30.0
+    search_look_timeout_s: float = 10.0
     # Aligned pose: robot centre this far in front of the docked pose along the station's +x [m].
     align_standoff_m: float = 0.9
     # ALIGN -> DOCK when within these tolerances of the aligned pose [m], [deg], [m/s].

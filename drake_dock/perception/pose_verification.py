@@ -231,6 +231,7 @@ def estimate_initial_pose(
     result = check = fit = None
     domain = None
     failures = []
+    tried = 0
     for attempt in range(max(1, verification_config.max_attempts)):
         params = dataclasses.replace(goicp_config, seed=goicp_config.seed + attempt)
         result = goicp.register(
@@ -243,9 +244,13 @@ def estimate_initial_pose(
         )
         runtime += result.runtime_s
         estimated += goicp.estimated_runtime_s(result.work)
+        tried = attempt + 1
         if not result.converged:
+            # A search that ran into its budget: a fresh subsample of the same cloud rarely
+            # converges, and each try costs the whole budget (on the onboard computer up to
+            # 7 s), in which the robot waits or turns on. The next cloud is the next try.
             failures.append(f"did not converge ({result.stop_reason})")
-            continue
+            break
         X_WS = np.linalg.inv(result.transform)
         check = verify_station_pose(X_WS[:3, :3], X_WO[:3, :3], verification_config)
         if not check.valid:
@@ -266,7 +271,7 @@ def estimate_initial_pose(
     return InitializationResult(
         None,
         result,
-        verification_config.max_attempts,
+        tried,
         flips,
         fits,
         runtime,
