@@ -1,6 +1,6 @@
-"""The blind brake after a stale-odometry abort: its dead reckoning against an independent RK4 of
-(3.13), its plan brought to rest on the model, the LeafSystem through its ports, and the judge's
-one exemption for it."""
+"""The blind brake after a stale-odometry abort: its dead reckoning against a fine RK4 of (3.13)
+stepped on its own through the same command times (the segment bookkeeping), its plan brought to
+rest on the model, the LeafSystem through its ports, and the judge's one exemption for it."""
 
 import numpy as np
 import pytest
@@ -16,7 +16,8 @@ PARAMS = VehicleParams()
 
 
 def _rk4(x6, commands, t0, t1, dt=1e-3):
-    """Independent reference: RK4 of planar_dynamics under piecewise-constant commands."""
+    """Reference: RK4 of planar_dynamics at 1 ms under piecewise-constant commands, each looked
+    up by time (not by the reckoner's segments)."""
     x, t = np.asarray(x6, dtype=float), t0
     while t < t1 - 1e-12:
         u = np.zeros(4)

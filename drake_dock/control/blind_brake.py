@@ -8,9 +8,9 @@ what the stale-data abort forbids. The brake is neither: it is planned once, at 
 the last fresh sample; its duration is bounded (``RecoveryConfig.blind_brake_max_s``); it is the
 only thrust the judge allows on stale odometry (evaluation.metrics.command_violations).
 
-Dead reckoning integrates (3.13) with the controller's nominal model: from the sample (t_s, x6),
-v_W' = R(psi) F_B(u) / m, omega' = tau_z(u) / I_z, psi' = omega, with u the commands in effect
-since t_s (piecewise constant). The plan decelerates uniformly: a_W = -v_W / T and
+Dead reckoning integrates (3.13) with the controller's nominal model
+(:func:`drake_dock.vehicle.dynamics.rk4_step`) from the sample (t_s, x6), with u the commands in
+effect since t_s (piecewise constant). The plan decelerates uniformly: a_W = -v_W / T and
 alpha = -omega / T over T, the shortest duration whose command stays within ``margin`` of full
 thrust (the allocation is linear in the wrench), never longer than the bound.
 """
@@ -24,8 +24,8 @@ import numpy as np
 from drake_dock.vehicle.dynamics import (
     VehicleParams,
     allocation_matrix,
-    body_wrench_from_command,
     command_from_body_wrench,
+    rk4_step,
 )
 
 # Largest share of full thrust the brake's plan asks of any thruster (the rest absorbs the
@@ -76,27 +76,17 @@ class DeadReckoner:
             lo, hi = max(start, now), min(end, t)
             if hi <= lo:
                 continue
-            force_B, torque = body_wrench_from_command(u, self.params)
-            x = _integrate(x, force_B, torque, hi - lo, self.params)
+            steps = max(1, int(np.ceil((hi - lo) / RECKON_STEP_S)))
+            for _ in range(steps):
+                x = rk4_step(x, u, (hi - lo) / steps, self.params)
             now = hi
         return x
 
 
-def _integrate(x6, force_B, torque, duration: float, params: VehicleParams) -> np.ndarray:
-    """(3.13) under a constant body wrench for ``duration`` (explicit steps of RECKON_STEP_S)."""
-    x = np.asarray(x6, dtype=float).copy()
-    steps = max(1, int(np.ceil(duration / RECKON_STEP_S)))
-    dt = duration / steps
-    m, inertia = params.mass_kg, params.inertia_kg_m2[2]
-    for _ in range(steps):
-        c, s = np.cos(x[2]), np.sin(x[2])
-        a = np.array([c * force_B[0] - s * force_B[1], s * force_B[0] + c * force_B[1]]) / m
-        alpha = torque / inertia
-        x[0:2] += dt * x[3:5] + 0.5 * dt * dt * a
-        x[2] += dt * x[5] + 0.5 * dt * dt * alpha
-        x[3:5] += dt * a
-        x[5] += dt * alpha
-    return x
+def _world_to_body(yaw: float, vector_W) -> np.ndarray:
+    """A planar map-frame vector in the body frame of a robot at ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([c * vector_W[0] + s * vector_W[1], -s * vector_W[0] + c * vector_W[1]])
 
 
 @dataclass(frozen=True)
@@ -111,17 +101,19 @@ class BrakePlan:
     accel_W: np.ndarray
     alpha: float
 
+    def active(self, t: float) -> bool:
+        """Does the brake thrust at ``t``?"""
+        return self.start_s <= t < self.start_s + self.duration_s
+
     def command(self, t: float, params: VehicleParams) -> np.ndarray:
         """u (4) at ``t``: the planned wrench in the body frame at the dead-reckoned yaw; zero
         outside the plan."""
-        tau = t - self.start_s
-        if tau < 0.0 or tau >= self.duration_s:
+        if not self.active(t):
             return np.zeros(4)
+        tau = t - self.start_s
         psi = self.x6[2] + self.x6[5] * tau + 0.5 * self.alpha * tau * tau
-        c, s = np.cos(psi), np.sin(psi)
-        m, inertia = params.mass_kg, params.inertia_kg_m2[2]
-        force_W = m * self.accel_W
-        force_B = np.array([c * force_W[0] + s * force_W[1], -s * force_W[0] + c * force_W[1]])
+        force_B = _world_to_body(psi, params.mass_kg * self.accel_W)
+        inertia = params.inertia_kg_m2[2]
         return command_from_body_wrench([force_B[0], force_B[1], inertia * self.alpha], params)
 
 
@@ -132,14 +124,9 @@ def plan_brake(
     deceleration whose command stays within ``margin`` of full thrust, at least MIN_BRAKE_S and
     at most ``max_duration_s`` (then it removes what that time allows)."""
     x6 = np.asarray(x6, dtype=float)
-    m, inertia = params.mass_kg, params.inertia_kg_m2[2]
-    c, s = np.cos(x6[2]), np.sin(x6[2])
     # The wrench of a 1 s brake, in the body frame; a brake of T seconds needs 1/T of it.
-    impulse_W = -m * x6[3:5]
-    impulse_B = np.array(
-        [c * impulse_W[0] + s * impulse_W[1], -s * impulse_W[0] + c * impulse_W[1]]
-    )
-    wrench_1s = np.array([impulse_B[0], impulse_B[1], -inertia * x6[5]])
+    impulse_B = _world_to_body(x6[2], -params.mass_kg * x6[3:5])
+    wrench_1s = np.array([impulse_B[0], impulse_B[1], -params.inertia_kg_m2[2] * x6[5]])
     u_1s = np.abs(np.linalg.pinv(allocation_matrix(params)) @ wrench_1s).max()
     duration = min(max(u_1s / margin, MIN_BRAKE_S), max_duration_s)
     return BrakePlan(

@@ -43,6 +43,7 @@ from numba import njit
 
 from drake_dock.config.perception import GicpConfig
 from drake_dock.perception.goicp import predicted_depth_rms
+from drake_dock.perception.pose_verification import inlier_distance_for
 from drake_dock.station import geometry as sg
 from drake_dock.station.model_cloud import station_model_cloud
 
@@ -316,10 +317,10 @@ def inlier_distance(data_W: np.ndarray, config: GicpConfig, view=None) -> float:
     """The fitness's inlier distance [m]: ``inlier_distance_m``, or ``inlier_noise_sigmas`` times
     the RMS depth noise predicted for the points (seen from the camera of ``view`` = (X_WO, K))
     when that is more."""
-    if view is None or not config.depth_sigma_at_1m_m or config.inlier_noise_sigmas <= 0:
+    if view is None or not config.depth_sigma_at_1m_m:
         return config.inlier_distance_m
     noise = predicted_depth_rms(data_W, view[0], config.depth_sigma_at_1m_m)
-    return max(config.inlier_distance_m, config.inlier_noise_sigmas * noise)
+    return inlier_distance_for(config, noise)
 
 
 def refine(

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from drake_dock.config.perception import GoIcpConfig, VerificationConfig
+from drake_dock.config.perception import GicpConfig, GoIcpConfig, VerificationConfig
 from drake_dock.perception import goicp
 
 
@@ -120,9 +120,10 @@ def check_fit(
     return FitCheck(not reasons, fitness, rmse, extent, ", ".join(reasons), inlier_distance)
 
 
-def inlier_distance_for(config: VerificationConfig, noise_sigma_m: float) -> float:
+def inlier_distance_for(config: VerificationConfig | GicpConfig, noise_sigma_m: float) -> float:
     """The inlier distance of a cloud with predicted depth noise ``noise_sigma_m`` [m]:
-    inlier_distance_m, or inlier_noise_sigmas times the noise when that is more."""
+    inlier_distance_m, or inlier_noise_sigmas times the noise when that is more (the fit test's
+    and GICP's fitness alike)."""
     return max(config.inlier_distance_m, config.inlier_noise_sigmas * noise_sigma_m)
 
 

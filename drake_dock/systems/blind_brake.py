@@ -64,36 +64,34 @@ class BlindBrake(LeafSystem):
         self.DeclareVectorOutputPort("thrust_command", 4, self._calc_command)
         self.DeclareVectorOutputPort("blind_brake", 1, self._calc_active)
 
-    def _plan(self, context) -> BrakePlan | None:
-        return context.get_abstract_state(self._memory).get_value().plan
-
-    def _brake_command(self, context) -> np.ndarray | None:
-        plan = self._plan(context)
-        t = context.get_time()
-        if plan is None or not plan.start_s <= t < plan.start_s + plan.duration_s:
-            return None
-        return plan.command(t, self._vehicle)
+    def _active_plan(self, context) -> BrakePlan | None:
+        """The brake plan when it thrusts now, else None."""
+        plan = context.get_abstract_state(self._memory).get_value().plan
+        return plan if plan is not None and plan.active(context.get_time()) else None
 
     def _calc_command(self, context, output: BasicVector):
         u = np.asarray(self._command.Eval(context), dtype=float)
-        brake = self._brake_command(context)
-        output.SetFromVector(u if brake is None else np.clip(u + brake, -1.0, 1.0))
+        plan = self._active_plan(context)
+        if plan is not None:
+            u = np.clip(u + plan.command(context.get_time(), self._vehicle), -1.0, 1.0)
+        output.SetFromVector(u)
 
     def _calc_active(self, context, output: BasicVector):
-        output.SetFromVector([0.0 if self._brake_command(context) is None else 1.0])
+        output.SetFromVector([0.0 if self._active_plan(context) is None else 1.0])
 
     def _update(self, context, state):
+        if context.get_abstract_state(self._memory).get_value().plan is not None:
+            return  # planned once, at the abort
         memory = copy.deepcopy(context.get_abstract_state(self._memory).get_value())
-        if memory.plan is None:
-            t = context.get_time()
-            age = float(self._age.Eval(context)[0])
-            if age <= FRESH_AGE_S:
-                memory.reckoner.observe(t - age, self._state_port.Eval(context))
-            memory.reckoner.command(t, self._command.Eval(context))
-            aborted = int(round(self._phase.Eval(context)[0])) == Phase.ABORT
-            stale = int(round(self._reason.Eval(context)[0])) == AbortReason.STALE_DATA
-            if aborted and stale:
-                x6 = memory.reckoner.predict(t)
-                if x6 is not None:
-                    memory.plan = plan_brake(t, x6, self._vehicle, self._max_s)
+        t = context.get_time()
+        age = float(self._age.Eval(context)[0])
+        if age <= FRESH_AGE_S:
+            memory.reckoner.observe(t - age, self._state_port.Eval(context))
+        memory.reckoner.command(t, self._command.Eval(context))
+        aborted = int(round(self._phase.Eval(context)[0])) == Phase.ABORT
+        stale = int(round(self._reason.Eval(context)[0])) == AbortReason.STALE_DATA
+        if aborted and stale:
+            x6 = memory.reckoner.predict(t)
+            if x6 is not None:
+                memory.plan = plan_brake(t, x6, self._vehicle, self._max_s)
         state.get_mutable_abstract_state(self._memory).set_value(memory)
