@@ -630,3 +630,62 @@ def test_docking_supervisor_ports_max_attempts_end_at_rest():
     assert system.GetOutputPort("phase").Eval(context)[0] == Phase.ABORT
     assert system.abort_reason_text(context) == "fov_slack"
     np.testing.assert_allclose(system.GetOutputPort("reference").Eval(context)[3:], 0.0)
+
+
+def test_the_mission_budget_spent_brakes_to_rest_then_aborts_in_any_phase():
+    """Past recovery.mission_budget_s (from the first odometry sample) the supervisor brakes and
+    ends at rest, reason mission_timeout, with no retry; before it nothing changes."""
+    recovery = RecoveryConfig(mission_budget_s=5.0)
+    aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))
+    moving = _pose6(aligned[:3], v=(0.05, 0.0, 0.0))
+    for phase_wanted in (Phase.SEARCH, Phase.DOCK):
+        logic = SupervisorLogic(CFG, recovery=recovery)
+        t = 2.0  # the first odometry sample: the budget counts from here
+        station = None if phase_wanted == Phase.SEARCH else STATION
+        while t < 2.0 + 5.0:
+            logic.step(t, _inputs(aligned, station=station))
+            t += DT
+        assert logic.phase == phase_wanted
+        assert logic.step(t, _inputs(moving, station=station)) == Phase.BRAKE
+        assert logic.reason == AbortReason.MISSION_TIMEOUT
+        for _ in range(20):  # still moving: BRAKE holds the robot
+            t += DT
+            assert logic.step(t, _inputs(moving, station=station)) == Phase.BRAKE
+        _rest_steps(logic, t + DT, aligned, _inputs(aligned, station=station))
+        assert logic.phase == Phase.ABORT and logic.reason == AbortReason.MISSION_TIMEOUT
+        assert logic.attempt == 1
+
+
+def test_a_recoverable_brake_running_when_the_budget_ends_aborts_instead_of_retrying():
+    logic = _in_dock(SupervisorLogic(CFG, recovery=RecoveryConfig(mission_budget_s=1.5)))
+    aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))
+    assert logic.step(1.0, _inputs(aligned, solver_failures=9)) == Phase.BRAKE
+    assert logic.state.after_brake == Phase.RETREAT
+    logic.step(1.6, _inputs(_pose6(aligned[:3], v=(0.05, 0.0, 0.0))))
+    assert logic.phase == Phase.BRAKE and logic.reason == AbortReason.MISSION_TIMEOUT
+    _rest_steps(logic, 1.6 + DT, aligned)
+    assert logic.phase == Phase.ABORT and logic.attempt == 1
+
+
+def test_the_scenario_default_mission_budget_ends_the_brake_before_the_episode():
+    from drake_dock.config.scenario import Scenario, resolved_recovery
+
+    scenario = Scenario(max_duration_s=90.0)
+    budget = resolved_recovery(scenario).mission_budget_s
+    assert budget == 90.0 - scenario.control.supervisor.brake_timeout_s
+    scenario.recovery = RecoveryConfig(mission_budget_s=30.0)
+    assert resolved_recovery(scenario).mission_budget_s == 30.0
+
+
+def test_docking_supervisor_ports_mission_budget_ends_in_abort_at_rest():
+    system, context, simulator = _supervisor_system(recovery=RecoveryConfig(mission_budget_s=1.0))
+    aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))
+    system.GetInputPort("robot_state").FixValue(context, aligned)
+    system.GetInputPort("station_pose_estimate").FixValue(context, _estimate())
+    simulator.AdvanceTo(0.9)
+    assert system.GetOutputPort("phase").Eval(context)[0] == Phase.DOCK
+    simulator.AdvanceTo(1.1)
+    assert system.GetOutputPort("phase").Eval(context)[0] == Phase.BRAKE
+    simulator.AdvanceTo(1.1 + CFG.rest_dwell_s + 0.2)
+    assert system.GetOutputPort("phase").Eval(context)[0] == Phase.ABORT
+    assert system.abort_reason_text(context) == "mission_timeout"

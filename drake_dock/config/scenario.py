@@ -331,6 +331,9 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         fail("compute", "onboard_slowdown and fixed_ms must be >= 0")
     if scenario.recovery.max_attempts < 1:
         fail("recovery.max_attempts", f"must be >= 1, got {scenario.recovery.max_attempts}")
+    budget = scenario.recovery.mission_budget_s
+    if budget is not None and (not isinstance(budget, int | float) or not budget > 0):
+        fail("recovery.mission_budget_s", f"must be > 0 s (or null), got {budget}")
     if not 0.0 <= scenario.recovery.blind_brake_max_s <= 10.0:
         fail(
             "recovery.blind_brake_max_s",
@@ -435,6 +438,18 @@ def draw_initial_pose(scenario: Scenario, rng: np.random.Generator) -> PlanarPos
         y=float(rng.uniform(*r.y)) if r.y else base.y,
         yaw_deg=float(rng.uniform(*r.yaw_deg)) if r.yaw_deg else base.yaw_deg,
     )
+
+
+def resolved_recovery(scenario: Scenario) -> RecoveryConfig:
+    """The scenario's recovery settings with the mission budget's default filled in: the
+    episode's max_duration_s less the supervisor's brake_timeout_s, so that a mission out of
+    time has braked to rest before the episode ends."""
+    recovery = scenario.recovery
+    if recovery.mission_budget_s is not None:
+        return recovery
+    brake_s = scenario.control.supervisor.brake_timeout_s
+    budget = max(scenario.max_duration_s - brake_s, 0.5 * scenario.max_duration_s)
+    return dataclasses.replace(recovery, mission_budget_s=budget)
 
 
 def predicted_depth_sigma_at_1m(camera: CameraParams, noise: NoiseConfig) -> float:

@@ -120,3 +120,8 @@ class RecoveryConfig:
     # dead-reckoned from the last fresh sample and the robot's own commands, at most this long
     # [s], then zero thrust (control/blind_brake.py); 0 = zero thrust at once (the robot coasts).
     blind_brake_max_s: float = 2.0
+    # The mission's time [s] from the first odometry sample: past it the supervisor brakes and
+    # ends at rest, ABORT(mission_timeout), rather than run on to the episode's end while moving.
+    # None: the scenario's max_duration_s less the supervisor's brake_timeout_s (the brake ends
+    # before the episode does).
+    mission_budget_s: float | None = None

@@ -20,6 +20,8 @@
   known station (the FOV constraint re-acquires it), then ALIGN (or SEARCH when the estimate is
   gone) and a new attempt; without attempts left, or for a final reason (station_not_found),
   ABORT at rest.
+* The mission's budget (``recovery.mission_budget_s``) spent in any phase: BRAKE, then ABORT
+  at rest, reason mission_timeout (an episode's time limit no longer finds the robot moving).
 * ABORT (final; zero thrust): after BRAKE, or at once when the odometry is stale (nothing to
   brake on in closed loop; the blind brake, systems/blind_brake.py, then cancels the
   dead-reckoned momentum once, within recovery.blind_brake_max_s).
@@ -79,6 +81,7 @@ class AbortReason(enum.IntEnum):
     DOCK_TIMEOUT = 9
     RETREAT_TIMEOUT = 10
     THRUSTER_FAILURE = 11
+    MISSION_TIMEOUT = 12  # recovery.mission_budget_s spent: brake, then end at rest
 
     @property
     def text(self) -> str:
@@ -183,8 +186,10 @@ class SupervisorState:
     reference: np.ndarray = field(default_factory=lambda: np.zeros(6))
     # The try in progress, 1 .. recovery.max_attempts.
     attempt: int = 1
-    # When the current phase was entered [s] (None before the first step).
+    # When the current phase was entered [s] (None before the first step), and the mission
+    # (the first step with odometry).
     entered_s: float | None = None
+    started_s: float = 0.0
     # Where BRAKE / SEARCH hold the robot (x, y, yaw), set on entry.
     hold: np.ndarray | None = None
     # After BRAKE: RETREAT (retry), SEARCH (retry without a station) or ABORT.
@@ -223,6 +228,8 @@ class SupervisorLogic:
     ):
         self.cfg = cfg
         self.tolerances = tolerances or DockingTolerances()
+        # (recovery.mission_budget_s None here: no budget; a scenario's default is resolved by
+        # config.scenario.resolved_recovery.)
         self.recovery = recovery or RecoveryConfig()
         self.reset()
 
@@ -297,11 +304,18 @@ class SupervisorLogic:
                 return mem.phase
             return self._fail(AbortReason.STALE_DATA, t, x6)
         if mem.entered_s is None:  # the first step with odometry: the search starts here
+            mem.started_s = t
             self._enter(mem.phase, t, x6)
         if inp.thruster_stuck_on and mem.reason != AbortReason.THRUSTER_FAILURE:
             if mem.phase != Phase.BRAKE:
                 return self._fail(AbortReason.THRUSTER_FAILURE, t, x6)
             mem.reason, mem.after_brake = AbortReason.THRUSTER_FAILURE, Phase.ABORT
+        budget = self.recovery.mission_budget_s
+        final_reasons = (AbortReason.THRUSTER_FAILURE, AbortReason.MISSION_TIMEOUT)
+        if budget is not None and t - mem.started_s > budget and mem.reason not in final_reasons:
+            if mem.phase != Phase.BRAKE:
+                return self._fail(AbortReason.MISSION_TIMEOUT, t, x6)
+            mem.reason, mem.after_brake = AbortReason.MISSION_TIMEOUT, Phase.ABORT
         if inp.station_xy_yaw is None:
             mem.pose_lost_since = t if mem.pose_lost_since is None else mem.pose_lost_since
         else:

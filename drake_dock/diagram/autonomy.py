@@ -4,7 +4,7 @@ controller, one sub-diagram whose inputs are the robot-side outputs of
 
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from drake_dock.config.scenario import Scenario
+from drake_dock.config.scenario import Scenario, resolved_recovery
 from drake_dock.diagram.perception import add_station_pose_estimator
 from drake_dock.diagram.ports import ROBOT_OUTPUTS
 from drake_dock.sim.world import episode_world
@@ -131,7 +131,7 @@ def _add_control(builder, scenario, estimate, blobs, consumers) -> None:
     fiducials."""
     K, control = scenario.camera.intrinsics(), scenario.control
     supervisor = builder.AddNamedSystem(
-        "supervisor", DockingSupervisor(control.supervisor, scenario.docking, scenario.recovery)
+        "supervisor", DockingSupervisor(control.supervisor, scenario.docking, resolved_recovery(scenario))
     )
     scheduler = builder.AddNamedSystem(
         "scheduler", HybridWeightScheduler(scenario.weighting, K, control.period_s)
