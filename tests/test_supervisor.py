@@ -673,6 +673,7 @@ def test_the_scenario_default_mission_budget_ends_the_brake_before_the_episode()
     scenario = Scenario(max_duration_s=90.0)
     budget = resolved_recovery(scenario).mission_budget_s
     assert budget == 90.0 - scenario.control.supervisor.brake_timeout_s
+    assert resolved_recovery(Scenario(max_duration_s=4.0)).mission_budget_s is None
     scenario.recovery = RecoveryConfig(mission_budget_s=30.0)
     assert resolved_recovery(scenario).mission_budget_s == 30.0
 

@@ -443,12 +443,13 @@ def draw_initial_pose(scenario: Scenario, rng: np.random.Generator) -> PlanarPos
 def resolved_recovery(scenario: Scenario) -> RecoveryConfig:
     """The scenario's recovery settings with the mission budget's default filled in: the
     episode's max_duration_s less the supervisor's brake_timeout_s, so that a mission out of
-    time has braked to rest before the episode ends."""
+    time has braked to rest before the episode ends (none for episodes shorter than that)."""
     recovery = scenario.recovery
     if recovery.mission_budget_s is not None:
         return recovery
-    brake_s = scenario.control.supervisor.brake_timeout_s
-    budget = max(scenario.max_duration_s - brake_s, 0.5 * scenario.max_duration_s)
+    budget = scenario.max_duration_s - scenario.control.supervisor.brake_timeout_s
+    if budget <= 0:  # an episode shorter than a brake (a scripted test): no budget
+        return recovery
     return dataclasses.replace(recovery, mission_budget_s=budget)
 
 

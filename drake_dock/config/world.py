@@ -123,5 +123,5 @@ class RecoveryConfig:
     # The mission's time [s] from the first odometry sample: past it the supervisor brakes and
     # ends at rest, ABORT(mission_timeout), rather than run on to the episode's end while moving.
     # None: the scenario's max_duration_s less the supervisor's brake_timeout_s (the brake ends
-    # before the episode does).
+    # before the episode does; none when that is not positive).
     mission_budget_s: float | None = None
