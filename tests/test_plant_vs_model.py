@@ -65,3 +65,38 @@ def test_plant_and_prediction_model_agree_over_10_s(time_step):
     assert np.linalg.norm(x_plant[:2] - x_model[:2]) < 1e-3
     assert abs(np.rad2deg(x_plant[2] - x_model[2])) < 0.01
     np.testing.assert_allclose(x_plant[3:], x_model[3:], atol=1e-3)
+
+
+def test_fixed_step_rk2_matches_a_tight_rk3_under_pwm_thrust():
+    """simulation.integrator runge_kutta2 (2 ms steps, ended by the valves' 2 ms updates) against
+    error-controlled RK3 at 1e-10 on sim.yaml's plant (PWM valves, mismatch, drag, tilt), over
+    6 s of a constant command: the fixed steps never cross a valve switch, so they agree to
+    well under a millimetre, at 2 force evaluations a step instead of 3."""
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from drake_dock.config.scenario import load_scenario
+    from drake_dock.evaluation.episode import configure_integrator
+    from drake_dock.util.paths import DIAGRAMS_DIR
+
+    def final_state(integrator: str):
+        scenario = load_scenario(DIAGRAMS_DIR / "sim.yaml")
+        scenario.simulation.integrator = integrator
+        scenario.simulation.integrator_accuracy = 1e-10
+        builder = DiagramBuilder()
+        robot = builder.AddSystem(SimulatedRobot(scenario, with_camera=False))
+        source = builder.AddSystem(ConstantVectorSource([0.3, -0.2, 0.6, 0.05]))
+        builder.Connect(source.get_output_port(), robot.GetInputPort("thrust_command"))
+        simulator = Simulator(builder.Build())
+        configure_integrator(simulator, scenario.simulation)
+        simulator.AdvanceTo(6.0)
+        context = robot.GetMyContextFromRoot(simulator.get_context())
+        evaluations = simulator.get_integrator().get_num_derivative_evaluations()
+        return robot.GetOutputPort("true_state").Eval(context), evaluations
+
+    x_rk2, n_rk2 = final_state("runge_kutta2")
+    x_ref, _ = final_state("runge_kutta3")
+    assert np.linalg.norm(x_ref[:2] - [1.9, 0.25]) > 0.1, "the command must move the robot"
+    assert np.linalg.norm(x_rk2[:2] - x_ref[:2]) < 1e-5
+    assert abs(np.degrees(x_rk2[2] - x_ref[2])) < 1e-3
+    np.testing.assert_allclose(x_rk2[3:], x_ref[3:], atol=1e-5)
+    assert n_rk2 <= 2 * 6.0 / 0.002 + 10

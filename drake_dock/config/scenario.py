@@ -158,6 +158,10 @@ class CameraParams:
         )
 
 
+# simulation.integrator's choices (Drake's integrator names).
+INTEGRATORS = ("runge_kutta2", "runge_kutta3")
+
+
 @dataclass
 class SimulationConfig:
     """Simulator settings."""
@@ -165,7 +169,13 @@ class SimulationConfig:
     # Time step of the MultibodyPlant [s]; 0 = continuous (error-controlled integration, which
     # matches the prediction model (3.13) to < 1 mm over 10 s; a 1 ms discrete plant drifts 0.08°).
     plant_time_step_s: float = 0.0
-    # Integrator accuracy of the continuous plant (relative).
+    # Integrator of the continuous plant: runge_kutta2, fixed steps of integrator_step_s (every
+    # 2 ms the valves' update ends a step anyway, so the steps never cross a switch: 0.4 um from
+    # a 1e-10 reference over 10 s of PWM thrust, at 2 instead of 3 force evaluations a step), or
+    # runge_kutta3, error-controlled to integrator_accuracy (relative; the simulator's default
+    # maximum step).
+    integrator: str = "runge_kutta2"
+    integrator_step_s: float = 0.002
     integrator_accuracy: float = 1e-6
     # Target real-time rate for interactive runs (0 = as fast as possible).
     target_realtime_rate: float = 0.0
@@ -331,6 +341,16 @@ def validate_scenario(scenario: Scenario, source: str = "<scenario>") -> None:
         fail("compute", "onboard_slowdown and fixed_ms must be >= 0")
     if scenario.recovery.max_attempts < 1:
         fail("recovery.max_attempts", f"must be >= 1, got {scenario.recovery.max_attempts}")
+    if scenario.simulation.integrator not in INTEGRATORS:
+        fail(
+            "simulation.integrator",
+            f"unknown {scenario.simulation.integrator!r} (known: {', '.join(INTEGRATORS)})",
+        )
+    if not scenario.simulation.integrator_step_s > 0:
+        fail(
+            "simulation.integrator_step_s",
+            f"must be > 0, got {scenario.simulation.integrator_step_s}",
+        )
     budget = scenario.recovery.mission_budget_s
     if budget is not None and (not isinstance(budget, int | float) or not budget > 0):
         fail("recovery.mission_budget_s", f"must be > 0 s (or null), got {budget}")

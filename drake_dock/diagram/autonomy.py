@@ -131,7 +131,8 @@ def _add_control(builder, scenario, estimate, blobs, consumers) -> None:
     fiducials."""
     K, control = scenario.camera.intrinsics(), scenario.control
     supervisor = builder.AddNamedSystem(
-        "supervisor", DockingSupervisor(control.supervisor, scenario.docking, resolved_recovery(scenario))
+        "supervisor",
+        DockingSupervisor(control.supervisor, scenario.docking, resolved_recovery(scenario)),
     )
     scheduler = builder.AddNamedSystem(
         "scheduler", HybridWeightScheduler(scenario.weighting, K, control.period_s)

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 from tqdm import tqdm
 
-from drake_dock.config.scenario import PlanarPose, Scenario, draw_initial_pose
+from drake_dock.config.scenario import PlanarPose, Scenario, SimulationConfig, draw_initial_pose
 from drake_dock.control.supervisor_logic import AbortReason, Phase
 from drake_dock.diagram.builder import build_diagram
 from drake_dock.diagram.mcap_recorder import McapRecorder
@@ -136,7 +136,7 @@ def run_episode(
 def _simulate(built, scenario: Scenario, meshcat, progress: bool, recorder=None):
     """Run the built diagram until docked, aborted or max_duration_s; (log, metrics, station)."""
     simulator = Simulator(built.diagram)
-    simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
+    configure_integrator(simulator, scenario.simulation)
     context = simulator.get_mutable_context()
     # Ground truth from the robot side (the plant's state), the phase from the autonomy side.
     robot, autonomy = built.robot, built.commander
@@ -246,6 +246,15 @@ def _simulate(built, scenario: Scenario, meshcat, progress: bool, recorder=None)
         "yaw_deg": scenario.robot_initial_pose.yaw_deg,
     }
     return log, metrics, station
+
+
+def configure_integrator(simulator, config: SimulationConfig) -> None:
+    """The plant's integrator as simulation.integrator says: fixed-step RK2, or the simulator's
+    default error-controlled RK3 at integrator_accuracy."""
+    if config.integrator == "runge_kutta2":
+        ResetIntegratorFromFlags(simulator, "runge_kutta2", config.integrator_step_s)
+        return
+    simulator.get_mutable_integrator().set_target_accuracy(config.integrator_accuracy)
 
 
 def fault_windows(faults, end_s: float) -> str:

@@ -58,6 +58,11 @@ FUNNEL_SLOPE = (sg.GUIDE_MOUTH_RADIUS_M - sg.GUIDE_THROAT_RADIUS_M) / (
     sg.GUIDE_MOUTH_X_M - sg.GUIDE_BASE_X_M
 )
 FUNNEL_HALF_ANGLE_RAD = math.atan(FUNNEL_SLOPE)
+# The farthest a point of the funnel's volume lies from the station origin [m]: a probe tip
+# farther than this is outside the funnel (the contact model's quick test).
+FUNNEL_REACH_M = math.hypot(
+    max(abs(sg.GUIDE_BASE_X_M), abs(sg.GUIDE_MOUTH_X_M)), sg.GUIDE_MOUTH_RADIUS_M
+)
 
 
 @dataclass
@@ -142,9 +147,15 @@ def probe_tip_S(state_S, tip_offset_m: float) -> ProbeTip:
 def contact_wrench_W(x6, station_xy_yaw, vehicle: VehicleParams, params: ContactParams):
     """Planar contact wrench on the robot (fx, fy [N] in the map, yaw torque tau_z [N m] about
     the robot's centre), from the model of the module docstring."""
+    L = probe_tip_offset_m(vehicle)
+    # Most of an episode the robot is far from the station: its tip (L from its centre) cannot
+    # be in the funnel then, and there is no force (the same zeros as the full test below).
+    reach = L + FUNNEL_REACH_M
+    dx, dy = float(x6[0]) - station_xy_yaw[0], float(x6[1]) - station_xy_yaw[1]
+    if dx * dx + dy * dy > reach * reach:
+        return np.zeros(3)
     state = sg.state_in_station(x6, station_xy_yaw)
     x_c, y_c, yaw, vx, vy, omega = (float(v) for v in state)
-    L = probe_tip_offset_m(vehicle)
     tip = probe_tip_S(state, L)
     if not tip_in_funnel(tip.x, tip.y):
         return np.zeros(3)

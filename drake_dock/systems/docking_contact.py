@@ -1,14 +1,13 @@
 """DockingContact: the funnel/probe contact of :mod:`drake_dock.station.contact` (seat, funnel
 wall, optional magnet; what it does not model is listed there) as a spatial force on the hull."""
 
-import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.framework import LeafSystem
 
 from drake_dock.sim.faults import of_kind, station_at
 from drake_dock.station.contact import ContactParams, contact_wrench_W
+from drake_dock.systems.applied_force import applied_force
 from drake_dock.vehicle.dynamics import VehicleParams
 
 
@@ -57,8 +56,4 @@ class DockingContact(LeafSystem):
         fx, fy, tau = contact_wrench_W(
             self._state.Eval(context), station, self._vehicle, self._params
         )
-        applied = ExternallyAppliedSpatialForce()
-        applied.body_index = self._body_index
-        applied.p_BoBq_B = np.zeros(3)
-        applied.F_Bq_W = SpatialForce(tau=np.array([0.0, 0.0, tau]), f=np.array([fx, fy, 0.0]))
-        output.set_value([applied])
+        output.set_value([applied_force(self._body_index, float(fx), float(fy), float(tau))])

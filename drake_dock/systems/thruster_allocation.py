@@ -1,11 +1,13 @@
 """ThrusterAllocation: u in [-1, 1]^4 -> body wrench (3.3)-(3.4), as spatial force."""
 
+import math
+
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.framework import LeafSystem
 
+from drake_dock.systems.applied_force import applied_force
 from drake_dock.vehicle.dynamics import VehicleParams, body_wrench_from_command
 
 
@@ -31,6 +33,7 @@ class ThrusterAllocation(LeafSystem):
         super().__init__()
         self._params = params
         self._body_index = body_index
+        self._last_key, self._last_wrench = None, None
         self._command = self.DeclareVectorInputPort("thrust_command", 4)
         self._state = self.DeclareVectorInputPort("robot_state", 6)
         self.DeclareAbstractOutputPort(
@@ -41,20 +44,24 @@ class ThrusterAllocation(LeafSystem):
         self.DeclareVectorOutputPort("body_wrench", 3, self._calc_body_wrench)
 
     def _wrench_B(self, context) -> tuple[np.ndarray, float]:
+        """The body wrench of the command, remembered for the last command seen: the plant's
+        integrator evaluates the forces three times per step, while the command (the valves')
+        changes only at discrete updates."""
         u = self._command.Eval(context)
-        return body_wrench_from_command(u, self._params)
+        key = u.tobytes()
+        if key != self._last_key:
+            self._last_wrench = body_wrench_from_command(u, self._params)
+            self._last_key = key
+        return self._last_wrench
 
     def _calc_body_wrench(self, context, output):
         force_B, torque = self._wrench_B(context)
         output.SetFromVector([force_B[0], force_B[1], torque])
 
     def _calc_spatial_forces(self, context, output):
-        force_B, torque = self._wrench_B(context)
-        yaw = self._state.Eval(context)[2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        force_W = np.array([c * force_B[0] - s * force_B[1], s * force_B[0] + c * force_B[1], 0.0])
-        applied = ExternallyAppliedSpatialForce()
-        applied.body_index = self._body_index
-        applied.p_BoBq_B = np.zeros(3)
-        applied.F_Bq_W = SpatialForce(tau=np.array([0.0, 0.0, torque]), f=force_W)
-        output.set_value([applied])
+        (fx, fy), torque = self._wrench_B(context)
+        yaw = float(self._state.Eval(context)[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        output.set_value(
+            [applied_force(self._body_index, c * fx - s * fy, s * fx + c * fy, torque)]
+        )
