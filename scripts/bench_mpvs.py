@@ -19,7 +19,7 @@ workspace ticks (non-negative least squares on relative error) and prints the fi
     nice -n 19 .venv/bin/python scripts/bench_mpvs.py [--out DIR] [--rti-solves 300]
         [--clarabel-solves 200] [--snopt-solves 30] [--ipopt-solves 3]
     nice -n 19 .venv/bin/python scripts/bench_mpvs.py --before 3c72244 [--rounds 3]
-    nice -n 19 .venv/bin/python scripts/bench_mpvs.py --calibrate [--episodes 3]
+    nice -n 19 .venv/bin/python scripts/bench_mpvs.py --calibrate [--episodes 3] [--solver daqp]
 """
 
 from __future__ import annotations
@@ -238,14 +238,14 @@ def before_after(rev: str, rounds: int, n_solves: int) -> dict:
 
 
 # --- calibration ----------------------------------------------------------------------------
-def calibrate(episodes: int):
+def calibrate(episodes: int, solver: str = "osqp"):
     # Imported here: scipy.optimize only for --calibrate; TickCosts not at the top because the
     # --worker mode loads this file in older trees.
     from scipy.optimize import nnls
 
     from drake_dock.control.mpvs_rti import TickCosts
 
-    cfg = ControlConfig()
+    cfg = dataclasses.replace(ControlConfig(), solver=solver)
     vehicle = VehicleParams()
     rti = _TimedRti(cfg, vehicle, K)
     policy = MpvsPolicy(cfg, vehicle, K, solver=rti)
@@ -277,6 +277,9 @@ def main():
     parser.add_argument("--before", metavar="REV", help="compare with the package at REV")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--calibrate", action="store_true")
+    parser.add_argument(
+        "--solver", default="osqp", help="--calibrate: the workspace solver (osqp, daqp)"
+    )
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -284,7 +287,7 @@ def main():
         print(json.dumps(worker(args.worker)))
         return
     if args.calibrate:
-        calibrate(args.episodes)
+        calibrate(args.episodes, args.solver)
         return
     cfg = ControlConfig()
     assert cfg.horizon_steps == 25

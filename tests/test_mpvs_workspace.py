@@ -10,6 +10,7 @@ from pydrake.solvers import MathematicalProgram, OsqpSolver, SolverOptions
 
 from drake_dock.config.control import ControlConfig
 from drake_dock.control.condensing import condense, condense_reference, constraint_rows
+from drake_dock.control.daqp_workspace import DaqpWorkspace
 from drake_dock.control.feature_dynamics import (
     augmented_state,
     desired_features_px,
@@ -19,6 +20,7 @@ from drake_dock.control.feature_dynamics import (
 )
 from drake_dock.control.mpvs_policy import STATUS_OK, STATUS_SOLVER_FAILED, MpvsPolicy
 from drake_dock.control.mpvs_rti import (
+    DAQP_TICK_COSTS,
     DEFAULT_TICK_COSTS,
     MpvsRti,
     OcpSolution,
@@ -324,8 +326,76 @@ def test_a_failed_workspace_solve_is_reported_as_on_the_drake_path():
 
 
 def test_interface_choices_are_checked():
-    with pytest.raises(ValueError, match="workspace is OSQP's"):
+    with pytest.raises(ValueError, match="no persistent workspace for clarabel"):
         MpvsRti(_cfg(), PARAMS, K, solver="clarabel", interface="workspace")
     with pytest.raises(ValueError, match="unknown interface"):
         MpvsRti(_cfg(), PARAMS, K, interface="cvxpy")
     assert MpvsRti(_cfg(solver="clarabel"), PARAMS, K).interface == "drake"
+    assert MpvsRti(_cfg(solver="daqp"), PARAMS, K).interface == "workspace"
+    with pytest.raises(ValueError, match="not a Drake solver"):
+        MpvsRti(_cfg(), PARAMS, K, solver="daqp", interface="drake")
+
+
+def test_daqp_workspace_solves_a_program_like_drakes_osqp_with_osqps_duals():
+    """The dense active-set workspace on the random program (linear rows, an equality, two
+    overlapping boxes, an unboxed variable) and its updates: the primal of Drake's OSQP at a
+    tight tolerance, and the dual in the OSQP workspace's layout and signs; warm-started from
+    that dual it needs no more iterations than cold."""
+    rng = np.random.default_rng(5)
+    prog, x, (cost, lin_cost, lin, eq, box1, box2) = _random_qp(rng)
+    tight = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": 1, "verbose": 0}
+    osqp_ws = OsqpWorkspace(prog, tight)
+    daqp_ws = DaqpWorkspace(prog, {"primal_tol": 1e-9})
+    assert (daqp_ws.m, daqp_ws.n) == (osqp_ws.m, osqp_ws.n)
+    for _ in range(4):
+        ours, theirs = daqp_ws.solve(), osqp_ws.solve()
+        assert ours.success and ours.status == "kSolutionFound"
+        np.testing.assert_allclose(ours.x, _drake_osqp(prog, x), atol=1e-6)
+        np.testing.assert_allclose(ours.y, theirs.y, atol=1e-5)
+        assert np.any(np.abs(ours.y) > 1e-3), "some constraint must be active"
+        warm = daqp_ws.solve(y0=ours.y)
+        np.testing.assert_allclose(warm.x, ours.x, atol=1e-9)
+        assert warm.iterations <= ours.iterations
+        M = rng.normal(size=(6, 6))
+        Q, b = M @ M.T + np.eye(6), rng.normal(size=6)
+        for ws in (osqp_ws, daqp_ws):
+            ws.update_quadratic_cost(cost, Q, b)
+            ws.set_bounds(box2, -np.full(3, 0.6), np.full(3, 0.3))
+        cost.UpdateCoefficients(Q, b)
+        box2.set_bounds(-np.full(3, 0.6), np.full(3, 0.3))
+
+
+def test_daqp_rti_equals_the_drake_path_and_docks_with_bounded_iterations():
+    """The RTI with solver daqp: one tick equals Drake's OSQP at a tight tolerance (cold, FOV
+    cone on); through a closed loop every tick succeeds, the warm-started active set changes
+    in a few iterations, and the robot docks about as the OSQP workspace docks it."""
+    cfg = _cfg(qp_tolerance=TIGHT)
+    daqp_rti = MpvsRti(cfg, PARAMS, K, solver="daqp")
+    drake_osqp = MpvsRti(cfg, PARAMS, K, interface="drake")
+    data = _data(np.array([1.5, 0.2, np.radians(10.0), -0.02, 0.01, 0.0]))
+    U = np.clip(np.random.default_rng(2).normal(0.0, 0.3, (10, 4)), -1, 1)
+    a, b = daqp_rti.solve(data, U), drake_osqp.solve(data, U)
+    assert a.success and b.success and a.solver_status == b.solver_status
+    np.testing.assert_allclose(a.U, b.U, atol=1e-4)
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    assert a.tick_costs is DAQP_TICK_COSTS
+    durations, iterations = [], []
+    for solver in ("daqp", "osqp"):
+        cfg = dataclasses.replace(ControlConfig(), solver=solver)
+        rti = MpvsRti(cfg, PARAMS, K)
+        solve = rti.solve
+
+        def counted(data, U_guess, solve=solve, solver=solver):
+            sol = solve(data, U_guess)
+            assert sol.success
+            if solver == "daqp":
+                iterations.append(sol.qp_iterations)
+            return sol
+
+        rti.solve = counted
+        policy = MpvsPolicy(cfg, PARAMS, K, solver=rti)
+        result = run_synthetic_docking("softmax", control=cfg, policy=policy, max_time_s=60.0)
+        assert result.success
+        durations.append(result.docking_duration_s)
+    assert np.median(iterations) <= 3 and max(iterations) <= 60
+    assert abs(durations[0] - durations[1]) <= 1.0

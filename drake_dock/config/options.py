@@ -7,7 +7,7 @@ from typing import Literal, get_args
 WeightingMode = Literal["discrete", "ratio", "softmax"]
 WEIGHTING_MODES: tuple[str, ...] = get_args(WeightingMode)
 # control.solver: the QP / NLP solver; control.formulation; control.controller.
-Solver = Literal["osqp", "clarabel", "snopt", "ipopt"]
+Solver = Literal["osqp", "daqp", "clarabel", "snopt", "ipopt"]
 SOLVERS: tuple[str, ...] = get_args(Solver)
 NLP_SOLVERS: tuple[str, ...] = ("snopt", "ipopt")
 Formulation = Literal["rti", "nlp"]

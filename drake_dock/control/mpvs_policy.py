@@ -96,9 +96,9 @@ NOMINAL_TICK_S = 0.008
 
 def counted_runtime_s(sol) -> float:
     """A solve's runtime estimated from its counted work (:func:`mpvs_rti.estimated_runtime_s`:
-    QP iterations, rho updates, rollouts) when the solver counted any, else the nominal tick
+    QP iterations, rho updates, rollouts) when the solver counted it, else the nominal tick
     [s]: the same on any machine, under any load."""
-    if getattr(sol, "qp_iterations", 0) > 0:
+    if getattr(sol, "tick_costs", None) is not None:
         return float(estimated_runtime_s(sol))
     return NOMINAL_TICK_S
 

@@ -49,6 +49,7 @@ from pydrake.solvers import (
 
 from drake_dock.config.control import ControlConfig
 from drake_dock.control.condensing import condense, constraint_rows
+from drake_dock.control.daqp_workspace import DaqpWorkspace
 from drake_dock.control.feature_dynamics import NU, NZ, rk4_rollout_fast
 from drake_dock.control.ocp import (
     CostEvaluator,
@@ -69,7 +70,10 @@ SOLVERS = {
     "snopt": SnoptSolver,
     "ipopt": IpoptSolver,
 }
-# How the QP reaches its solver: a persistent OSQP workspace, or Drake's Solve on the program.
+# Solvers with a persistent workspace (set up once, then only given new values): OSQP (sparse
+# ADMM) and DAQP (dense dual active set; not a Drake solver, so only through its workspace).
+WORKSPACES = {"osqp": OsqpWorkspace, "daqp": DaqpWorkspace}
+# How the QP reaches its solver: a persistent workspace, or Drake's Solve on the program.
 INTERFACES = ("workspace", "drake")
 # OSQP settings of both interfaces beside the configured tolerance and iteration limit. Termination
 # is checked every 5 iterations (the default 25 wastes up to 24 iterations of a warm-started solve
@@ -81,6 +85,9 @@ OSQP_SETTINGS = {
     "adaptive_rho_interval": 50,
     **DETERMINISTIC_SETTINGS,
 }
+# DAQP's settings beside the iteration limit: its default primal feasibility tolerance (an
+# active-set solution is exact up to it, where OSQP's is within its eps of 1e-3).
+DAQP_SETTINGS = {"primal_tol": 1e-6}
 # A plan is the shifted previous one if they agree to this much (commands are in [-1, 1]).
 _SHIFT_MATCH = 1e-9
 
@@ -133,6 +140,8 @@ class OcpSolution:
     # Nonlinear rollouts (RK4 without Jacobians) after the linearisation: the line search's
     # trial plans, or the prediction of the held plan when the QP failed.
     rollouts: int = 0
+    # What one unit of that work costs for this solver (None: nothing counted, e.g. SNOPT).
+    tick_costs: TickCosts | None = None
 
 
 @dataclass(frozen=True)
@@ -160,9 +169,24 @@ DEFAULT_TICK_COSTS = TickCosts(
 )
 
 
-def estimated_runtime_s(solution: OcpSolution, costs: TickCosts = DEFAULT_TICK_COSTS) -> float:
-    """Seconds the counted work of an RTI tick costs at ``costs`` per unit: what a simulation
-    charges for a control update instead of its wall-clock time (machine- and load-dependent)."""
+# DAQP's per-unit costs (persistent dense workspace, N = 25; fitted like the above by
+# ``scripts/bench_mpvs.py --calibrate --solver daqp``): the factorisation of H is once per tick,
+# in tick_s; an iteration is one rank-one update of the active set's LDL'.
+DAQP_TICK_COSTS = TickCosts(
+    tick_s=1.2e-3,
+    qp_iteration_s=2.0e-5,
+    rho_update_s=0.0,
+    rollout_s=6.0e-5,
+)
+# Each solver's costs (others: OSQP's).
+TICK_COSTS = {"osqp": DEFAULT_TICK_COSTS, "daqp": DAQP_TICK_COSTS}
+
+
+def estimated_runtime_s(solution: OcpSolution, costs: TickCosts | None = None) -> float:
+    """Seconds the counted work of an RTI tick costs at ``costs`` per unit (default: the
+    solution's solver's, else OSQP's): what a simulation charges for a control update instead of
+    its wall-clock time (machine- and load-dependent)."""
+    costs = costs or solution.tick_costs or DEFAULT_TICK_COSTS
     return (
         costs.tick_s
         + costs.qp_iteration_s * solution.qp_iterations
@@ -205,21 +229,25 @@ class MpvsRti:
         self.nu = NU * N
         self.nv = self.nu + N + 1
         self.solver_name = solver or cfg.solver
-        if self.solver_name not in SOLVERS:
-            raise ValueError(
-                f"unknown solver {self.solver_name!r}; choose one of {sorted(SOLVERS)}"
-            )
-        self.interface = interface or ("workspace" if self.solver_name == "osqp" else "drake")
+        if self.solver_name not in {**SOLVERS, **WORKSPACES}:
+            known = sorted({*SOLVERS, *WORKSPACES})
+            raise ValueError(f"unknown solver {self.solver_name!r}; choose one of {known}")
+        default = "workspace" if self.solver_name in WORKSPACES else "drake"
+        self.interface = interface or default
         if self.interface not in INTERFACES:
             raise ValueError(f"unknown interface {self.interface!r}; choose one of {INTERFACES}")
-        if self.interface == "workspace" and self.solver_name != "osqp":
-            raise ValueError(f"the persistent workspace is OSQP's, not {self.solver_name}'s")
+        if self.interface == "workspace" and self.solver_name not in WORKSPACES:
+            raise ValueError(f"no persistent workspace for {self.solver_name} (only drake)")
+        if self.interface == "drake" and self.solver_name not in SOLVERS:
+            raise ValueError(f"{self.solver_name} is not a Drake solver (interface workspace)")
+        self.tick_costs = TICK_COSTS.get(self.solver_name, DEFAULT_TICK_COSTS)
         self.osqp_settings = {
             "eps_abs": float(cfg.qp_tolerance),
             "eps_rel": float(cfg.qp_tolerance),
             "max_iter": int(cfg.qp_max_iterations),
             **OSQP_SETTINGS,
         }
+        self.daqp_settings = {**DAQP_SETTINGS, "iter_limit": int(cfg.qp_max_iterations)}
         self.options = SolverOptions()
         self.solver = None
         if self.interface == "drake":
@@ -256,7 +284,8 @@ class MpvsRti:
         self.prog = prog
         self.workspace = None
         if self.interface == "workspace":
-            self.workspace = OsqpWorkspace(prog, self.osqp_settings)
+            settings = self.osqp_settings if self.solver_name == "osqp" else self.daqp_settings
+            self.workspace = WORKSPACES[self.solver_name](prog, settings)
             self._rows_lin = self.workspace.linear_rows(self.lin)
             self._rows_du = self.workspace.box_rows(self.du_bounds)
             self._rows_zeta = self.workspace.box_rows(self.zeta_bounds)
@@ -482,6 +511,8 @@ class MpvsRti:
             sol = result.GetSolution(self.vars) if ok else np.full(self.nv, np.nan)
             status = result.get_solution_result().name
             iterations = _iterations(result)
+        # The work is counted on the workspaces; through Drake only where the solver reports it.
+        counted = self.workspace is not None or iterations > 0
         ok = ok and bool(np.all(np.isfinite(sol)))
         self._evaluate = CostEvaluator(data, self.cfg, self._weights)
         if ok:
@@ -517,4 +548,5 @@ class MpvsRti:
             qp_iterations=iterations,
             qp_rho_updates=rho_updates,
             rollouts=self.rollouts,
+            tick_costs=self.tick_costs if counted else None,
         )
