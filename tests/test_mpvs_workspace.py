@@ -61,7 +61,8 @@ def _data(x6, w_p=0.4, w_s=0.6, reference=(0.458, 0, 0, 0, 0, 0), fov=True):
 
 
 def _cfg(**kw):
-    return dataclasses.replace(ControlConfig(), horizon_steps=10, **kw)
+    """N = 10, and OSQP (the workspace most of these tests are about) unless told otherwise."""
+    return dataclasses.replace(ControlConfig(), **{"horizon_steps": 10, "solver": "osqp", **kw})
 
 
 def _random_qp(rng, n=6):
@@ -231,7 +232,7 @@ def test_fast_path_follows_the_drake_path_through_a_closed_loop():
     """Every tick of a warm-started closed loop (the fast path drives), solved again by the
     Drake path from the same data and guess: the same plan within the tolerance. Then, at the
     default tolerance, both dock alike."""
-    cfg = dataclasses.replace(ControlConfig(), qp_tolerance=1e-6)
+    cfg = dataclasses.replace(ControlConfig(), qp_tolerance=1e-6, solver="osqp")
     fast = MpvsRti(cfg, PARAMS, K)
     drake = MpvsRti(cfg, PARAMS, K, interface="drake")
     worst = []
@@ -249,7 +250,7 @@ def test_fast_path_follows_the_drake_path_through_a_closed_loop():
     assert len(worst) > 100 and max(worst) < 1e-3, max(worst)
     durations = []
     for interface in ("workspace", "drake"):
-        cfg = ControlConfig()
+        cfg = dataclasses.replace(ControlConfig(), solver="osqp")
         policy = MpvsPolicy(cfg, PARAMS, K, solver=MpvsRti(cfg, PARAMS, K, interface=interface))
         result = run_synthetic_docking("softmax", control=cfg, policy=policy, max_time_s=60.0)
         assert result.success

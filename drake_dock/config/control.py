@@ -142,8 +142,9 @@ class ControlConfig:
     # Prediction horizon length N (Table 5.1: 25) and step [s] (5 s look-ahead).
     horizon_steps: int = 25
     horizon_step_s: float = 0.2
-    # Solver of the real-time QP or the full NLP: osqp, clarabel, snopt, ipopt.
-    solver: str = "osqp"
+    # Solver of the real-time QP (daqp, osqp: persistent workspaces; clarabel, snopt, ipopt:
+    # through Drake) or of the full NLP (snopt, ipopt).
+    solver: str = "daqp"
     # rti: one SQP step per tick on the QP built once (real-time path); nlp: full NLP to
     # convergence (reference; use solver snopt or ipopt).
     formulation: str = "rti"

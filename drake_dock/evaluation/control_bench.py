@@ -15,7 +15,10 @@ from drake_dock.evaluation.timing import StageTiming
 
 
 def bench_mpvs(scenario, repeats: int = 30):
-    """ms per warm-started closed-loop MPVS tick (synthetic loop from the scenario's start)."""
+    """ms per warm-started closed-loop MPVS tick over whole synthetic dockings from the
+    scenario's start (at least ``repeats`` ticks, every tick of each docking: the first ticks,
+    far from the station with the limits active, are the hardest, and a cut after ``repeats``
+    ticks measured only those)."""
 
     K = scenario.camera.intrinsics()
     cfg = scenario.control
@@ -38,7 +41,7 @@ def bench_mpvs(scenario, repeats: int = 30):
         samples.extend(result.solve_ms.tolist())
         if result.solve_ms.size == 0:
             break
-    return StageTiming(samples[:repeats])
+    return StageTiming(samples)
 
 
 def bench_scheduler(scenario, repeats: int = 30):
