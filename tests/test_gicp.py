@@ -223,3 +223,44 @@ def test_a_right_pose_on_far_stereo_noise_keeps_its_fitness(model, view):
     )
     assert fixed < 0.5  # what lost the track at once
     assert grown.fitness > 0.6
+
+
+def _planar_offset(dx, dy, dyaw_deg):
+    """An upright X_SW offset: the station moved by (dx, dy) and turned by dyaw about z."""
+    c, s = math.cos(math.radians(dyaw_deg)), math.sin(math.radians(dyaw_deg))
+    X_WS = np.eye(4)
+    X_WS[:2, :2] = [[c, -s], [s, c]]
+    X_WS[:2, 3] = (dx, dy)
+    return np.linalg.inv(X_WS)
+
+
+@pytest.mark.parametrize("offset", [(0.05, 0.0, 0.0), (0.0, -0.05, 0.0), (0.03, 0.03, 5.0)])
+def test_planar_backend_converges_to_the_truth_and_stays_upright(model, view, offset):
+    cloud, X_WO, K = view
+    result = refine(
+        cloud.tracking_points_W,
+        model,
+        _planar_offset(*offset),
+        GicpConfig(backend="planar"),
+        view=(X_WO, K),
+    )
+    position, angle = _errors(result.X_SW)
+    assert position < 0.005 and angle < 0.2, (position, angle)
+    assert result.X_SW[2, 2] == pytest.approx(1.0) and result.X_SW[2, 3] == pytest.approx(0.0)
+    assert result.fitness > 0.9
+
+
+def test_upright_pose_keeps_the_planar_part_of_a_tilted_one():
+    from drake_dock.perception.gicp import upright_X_SW
+
+    tilt = Rotation.from_euler("xyz", [8.0, -5.0, 30.0], degrees=True).as_matrix()
+    X_WS = np.eye(4)
+    X_WS[:3, :3] = tilt
+    X_WS[:3, 3] = (0.4, -0.2, 0.07)
+    upright = np.linalg.inv(upright_X_SW(np.linalg.inv(X_WS)))
+    heading = tilt[:, 0]  # the x axis projected on the floor gives the yaw
+    yaw = math.atan2(heading[1], heading[0])
+    np.testing.assert_allclose(upright[:3, 3], [0.4, -0.2, 0.0])
+    np.testing.assert_allclose(
+        upright[:3, :3], Rotation.from_euler("z", yaw).as_matrix(), atol=1e-12
+    )

@@ -175,7 +175,8 @@ class VerificationConfig:
 class GicpConfig:
     """GICP refinement / tracking (thesis 2.3.1.3, 5.2.2)."""
 
-    # small_gicp (default, faster and more accurate here) or open3d.
+    # small_gicp (default, faster and more accurate here), open3d, or planar: point-to-plane in
+    # (x, y, yaw) only, the station upright on the floor (perception/gicp.py).
     backend: str = "small_gicp"
     # Correspondence distance [m] of the first rounds and of the last, and the iteration limit of
     # the last round.
@@ -281,8 +282,10 @@ class PerceptionConfig:
 def perception_config_problems(config: PerceptionConfig) -> list[str]:
     """Values the type system cannot check, as 'key: why' strings (empty when all is well)."""
     problems = []
-    if config.gicp.backend not in ("small_gicp", "open3d"):
-        problems.append(f"gicp.backend: {config.gicp.backend!r} is not small_gicp or open3d")
+    if config.gicp.backend not in ("small_gicp", "open3d", "planar"):
+        problems.append(
+            f"gicp.backend: {config.gicp.backend!r} is not small_gicp, open3d or planar"
+        )
     problems += goicp_config_problems(config.goicp)
     for key in ("tracking_period_s", "initializer_period_s", "goicp_model_spacing_m"):
         if getattr(config, key) <= 0:

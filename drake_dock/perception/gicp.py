@@ -1,10 +1,14 @@
 """GICP refinement of the station pose (thesis 2.3.1.3, eqs. (2.29)-(2.32), and 5.2.2).
 
 :func:`refine` aligns the preprocessed data cloud (map frame W) to the station model (frame S)
-from an initial X_SW and returns the refined X_SW with its fitness. Two backends:
+from an initial X_SW and returns the refined X_SW with its fitness. Three backends:
 
 * ``small_gicp`` (default): koide3/small_gicp's GICP with per-point covariances from k-NN;
-* ``open3d``: ``open3d.pipelines.registration.registration_generalized_icp``.
+* ``open3d``: ``open3d.pipelines.registration.registration_generalized_icp``;
+* ``planar``: point-to-plane ICP in (x, y, yaw) only, for a station standing upright on the
+  floor (:func:`_refine_planar`; small_gicp's KdTree and model normals). Far from the station
+  the stereo cloud is mostly its front face, and a 6-DOF fit tilts it by 10-50 deg from one
+  update to the next (the envelope's 3.3 m starts) while its planar part jumps by 5-17 cm.
 
 small_gicp is the default: it is several times faster than Open3D's GICP on the station cloud
 (``drake-dock bench``, ``scripts/bench_perception.py``), and Open3D's can diverge on small
@@ -355,10 +359,12 @@ def refine(
     if config.max_data_points and len(data) > config.max_data_points:
         data = data[: config.max_data_points]
     data = np.ascontiguousarray(data)
-    if config.backend not in ("small_gicp", "open3d"):
-        raise ValueError(f"unknown GICP backend {config.backend!r} (small_gicp or open3d)")
+    if config.backend not in BACKENDS:
+        raise ValueError(f"unknown GICP backend {config.backend!r} ({', '.join(BACKENDS)})")
     converged, iterations = False, 0
-    align = _refine_small_gicp if config.backend == "small_gicp" else _refine_open3d
+    align = BACKENDS[config.backend]
+    if config.backend == "planar":
+        X_SW = upright_X_SW(X_SW)
     X_SW_start = X_SW.copy()
     coarse_rounds = config.tracking_coarse_rounds if tracking else config.coarse_rounds
     for index, round_ in enumerate(_rounds(config, view is not None, coarse_rounds)):
@@ -513,3 +519,55 @@ def _refine_open3d(data, model: GicpModel, X_init, config: GicpConfig, round_: R
             criteria,
         )
     return np.asarray(result.transformation).copy(), True, round_.max_iterations
+
+
+def upright_X_SW(X_SW: np.ndarray) -> np.ndarray:
+    """The X_SW of an upright station (on the floor, rotated about z only) with the planar part
+    (x, y, yaw of the projected x axis) of the station pose X_WS = X_SW^-1."""
+    X_WS = np.linalg.inv(X_SW)
+    yaw = np.arctan2(X_WS[1, 0], X_WS[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    upright = np.eye(4)
+    upright[:2, :2] = [[c, -s], [s, c]]
+    upright[:2, 3] = X_WS[:2, 3]
+    return np.linalg.inv(upright)
+
+
+def _refine_planar(data, model: GicpModel, X_init, config: GicpConfig, round_: Round):
+    """Point-to-plane ICP (2.31) restricted to the station's planar pose: Gauss-Newton on
+    sum_i (n_i . (T p_i - q_i))^2 over a planar increment T = (tx, ty, theta) in S of the
+    upright X_init (q_i the closest model point within the round's distance, n_i its normal);
+    converged when the increment is below the round's epsilons."""
+    _, tree = model.small_gicp(config.num_threads)
+    normals = model.normals  # the station's outward normals, else small_gicp's k-NN ones
+    if normals is None:
+        normals = np.asarray(model.small_gicp(config.num_threads)[0].normals())[:, :3]
+    X = np.asarray(X_init, dtype=float).copy()
+    max_sq = round_.distance_m**2
+    rot_eps, trans_eps = np.radians(round_.rotation_epsilon_deg), round_.translation_epsilon_m
+    for iteration in range(1, round_.max_iterations + 1):
+        p = data @ X[:3, :3].T + X[:3, 3]
+        index, sq = tree.batch_nearest_neighbor_search(p, num_threads=config.num_threads)
+        index, sq = np.asarray(index), np.asarray(sq, dtype=float)
+        near = (index >= 0) & (sq <= max_sq)
+        if near.sum() < 10:
+            return X, False, iteration
+        p, n = p[near], normals[index[near]]
+        q = model.points[index[near]]
+        r = np.einsum("ij,ij->i", n, p - q)
+        J = np.column_stack([n[:, 0], n[:, 1], n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]])
+        H = J.T @ J + 1e-9 * np.eye(3)
+        tx, ty, theta = np.linalg.solve(H, -J.T @ r)
+        c, s = np.cos(theta), np.sin(theta)
+        step = np.eye(4)
+        step[:2, :2] = [[c, -s], [s, c]]
+        step[:2, 3] = (tx, ty)
+        X = step @ X
+        if abs(theta) < rot_eps and np.hypot(tx, ty) < trans_eps:
+            return X, True, iteration
+    return X, False, round_.max_iterations
+
+
+# GicpConfig.backend -> one round's alignment (data, model, X_init, config, round) ->
+# (X_SW, converged, iterations).
+BACKENDS = {"small_gicp": _refine_small_gicp, "open3d": _refine_open3d, "planar": _refine_planar}
