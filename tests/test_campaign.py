@@ -2,6 +2,7 @@
 
 import json
 import math
+import textwrap
 
 import pytest
 from pydrake.common.yaml import yaml_dump_typed
@@ -135,3 +136,52 @@ def test_summary_of_no_successes_has_none_medians():
     summary = summarise([{"success": False, "abort_reason": "timeout", "sse_features_px": None}])
     assert summary["success_rate"] == 0.0 and summary["sse_features_px"] is None
     assert summary["sse_features_detected_px"] is None and summary["magnet_capture"] is None
+
+
+def test_episode_processes_end_with_a_killed_campaign(tmp_path):
+    """A campaign's pool workers have die_with_parent as initializer: SIGKILL the parent and the
+    worker, busy in a long task, is gone within seconds (it ran on for minutes before)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    parent = textwrap.dedent(
+        """
+        import multiprocessing, os, sys, time
+        from concurrent.futures import ProcessPoolExecutor
+        from drake_dock.util.lifetime import die_with_parent
+
+        def task():
+            print(os.getpid(), flush=True)
+            time.sleep(60)
+
+        if __name__ == "__main__":
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(1, mp_context=context, initializer=die_with_parent) as pool:
+                pool.submit(task)
+                time.sleep(60)
+        """
+    )
+    script = tmp_path / "campaign_parent.py"  # a file: spawn re-imports the task from it
+    script.write_text(parent)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(proc.stdout.readline())
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:  # gone, or a zombie that nobody has reaped yet (its state field is Z)
+                with open(f"/proc/{worker}/stat") as stat:
+                    if stat.read().rsplit(")", 1)[1].split()[0] == "Z":
+                        break
+            except FileNotFoundError:
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(worker, signal.SIGKILL)
+            raise AssertionError("the pool worker outlived its killed parent")
+    finally:
+        proc.kill()

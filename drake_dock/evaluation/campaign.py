@@ -24,6 +24,7 @@ from drake_dock.config.scenario import Scenario
 from drake_dock.evaluation.campaign_plots import plot_campaign, row_outcome
 from drake_dock.evaluation.episode import prepare_scenario, run_episode
 from drake_dock.evaluation.metrics import EXTRA_ROW_KEYS, METRIC_KEYS, OUTCOMES
+from drake_dock.util.lifetime import die_with_parent
 
 ROW_KEYS = (
     "episode",
@@ -166,7 +167,10 @@ def run_campaign(
             record(run_one_episode(scenario_yaml, i, base_seed, mode))
     else:
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        # The episode processes end with the campaign (a killed campaign leaves no orphans).
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=context, initializer=die_with_parent
+        ) as pool:
             futures = [
                 pool.submit(run_one_episode, scenario_yaml, i, base_seed, mode) for i in todo
             ]

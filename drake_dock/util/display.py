@@ -9,26 +9,18 @@ earlier, at exit handlers: the GL contexts still open then would lose their serv
 
 from __future__ import annotations
 
-import ctypes
 import os
 import select
 import shutil
-import signal
 import subprocess
+
+from drake_dock.util.lifetime import die_with_parent
 
 _started: subprocess.Popen | None = None
 
 
 class DisplayError(RuntimeError):
     """No X display and none can be started."""
-
-
-def _die_with_parent() -> None:
-    try:
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:  # not Linux: the server outlives us
-        pass
 
 
 def ensure_display(timeout_s: float = 10.0) -> str:
@@ -49,7 +41,7 @@ def ensure_display(timeout_s: float = 10.0) -> str:
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        preexec_fn=_die_with_parent,
+        preexec_fn=die_with_parent,
     )
     os.close(write_fd)
     number = b""
