@@ -616,11 +616,17 @@ def test_docking_supervisor_ports_search_to_align_failure_brake_retreat_dock():
     ]
 
 
-def test_docking_supervisor_ports_max_attempts_end_at_rest():
-    system, context, simulator = _supervisor_system(recovery=RecoveryConfig(max_attempts=1))
+def _supervisor_at_the_aligned_pose(recovery: RecoveryConfig):
+    """The supervisor system with the robot at rest at the aligned pose and a valid estimate."""
+    system, context, simulator = _supervisor_system(recovery=recovery)
     aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))
     system.GetInputPort("robot_state").FixValue(context, aligned)
     system.GetInputPort("station_pose_estimate").FixValue(context, _estimate())
+    return system, context, simulator
+
+
+def test_docking_supervisor_ports_max_attempts_end_at_rest():
+    system, context, simulator = _supervisor_at_the_aligned_pose(RecoveryConfig(max_attempts=1))
     simulator.AdvanceTo(0.3)
     assert system.GetOutputPort("phase").Eval(context)[0] == Phase.DOCK
     system.GetInputPort("fov_slack").FixValue(context, [CFG.max_fov_slack + 0.1])
@@ -679,10 +685,8 @@ def test_the_scenario_default_mission_budget_ends_the_brake_before_the_episode()
 
 
 def test_docking_supervisor_ports_mission_budget_ends_in_abort_at_rest():
-    system, context, simulator = _supervisor_system(recovery=RecoveryConfig(mission_budget_s=1.0))
-    aligned = _pose6(aligned_pose_W(STATION, CFG.align_standoff_m))
-    system.GetInputPort("robot_state").FixValue(context, aligned)
-    system.GetInputPort("station_pose_estimate").FixValue(context, _estimate())
+    budget = RecoveryConfig(mission_budget_s=1.0)
+    system, context, simulator = _supervisor_at_the_aligned_pose(budget)
     simulator.AdvanceTo(0.9)
     assert system.GetOutputPort("phase").Eval(context)[0] == Phase.DOCK
     simulator.AdvanceTo(1.1)
