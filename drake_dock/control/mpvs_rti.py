@@ -169,9 +169,12 @@ DEFAULT_TICK_COSTS = TickCosts(
 )
 
 
-# DAQP's per-unit costs (persistent dense workspace, N = 25; fitted like the above by
-# ``scripts/bench_mpvs.py --calibrate --solver daqp``): the factorisation of H is once per tick,
-# in tick_s; an iteration is one rank-one update of the active set's LDL'.
+# DAQP's per-unit costs (persistent dense workspace, N = 25): the factorisation of H is once per
+# tick, in tick_s; an iteration is one rank-one update of the active set's LDL'. Provisional,
+# set from the OSQP costs less the measured QP difference, not fitted: on the quiet machine they
+# estimate a median tick at 1.52 ms where it takes 2.35-2.42 ms of wall time (OSQP's fitted costs:
+# 2.47 ms for 2.75-2.82). A fit under load (``scripts/bench_mpvs.py --calibrate --solver daqp``,
+# load ~2.7) gave tick_s 2.0e-3, qp_iteration_s 1.6e-5, rollout_s 9.9e-5; refit quietly.
 DAQP_TICK_COSTS = TickCosts(
     tick_s=1.2e-3,
     qp_iteration_s=2.0e-5,
