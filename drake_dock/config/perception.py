@@ -176,7 +176,8 @@ class GicpConfig:
     """GICP refinement / tracking (thesis 2.3.1.3, 5.2.2)."""
 
     # small_gicp (default, faster and more accurate here), open3d, or planar: point-to-plane in
-    # (x, y, yaw) only, the station upright on the floor (perception/gicp.py).
+    # (x, y, yaw) only, the station upright on the floor (perception/gicp.py; experimental: on
+    # envelope seeds 0-9 one episode hit the station, README).
     backend: str = "small_gicp"
     # Correspondence distance [m] of the first rounds and of the last, and the iteration limit of
     # the last round.
