@@ -293,6 +293,17 @@ class SupervisorLogic:
         mem.reference = np.concatenate([mem.hold, np.zeros(3)])
         return mem.phase
 
+    def _end_after_brake(self, reason: AbortReason, t: float, x6) -> bool:
+        """A reason that ends the run after braking (a stuck-on thruster, the mission budget
+        spent): BRAKE now, or, already braking, ABORT after it instead of a retry. True when
+        this step's phase changed (the step ends there)."""
+        mem = self.state
+        if mem.phase != Phase.BRAKE:
+            self._fail(reason, t, x6)
+            return True
+        mem.reason, mem.after_brake = reason, Phase.ABORT
+        return False
+
     # --- one step ----------------------------------------------------------------------------
     def step(self, t: float, inp: SupervisorInputs) -> Phase:
         cfg, mem = self.cfg, self.state
@@ -307,15 +318,13 @@ class SupervisorLogic:
             mem.started_s = t
             self._enter(mem.phase, t, x6)
         if inp.thruster_stuck_on and mem.reason != AbortReason.THRUSTER_FAILURE:
-            if mem.phase != Phase.BRAKE:
-                return self._fail(AbortReason.THRUSTER_FAILURE, t, x6)
-            mem.reason, mem.after_brake = AbortReason.THRUSTER_FAILURE, Phase.ABORT
+            if self._end_after_brake(AbortReason.THRUSTER_FAILURE, t, x6):
+                return mem.phase
         budget = self.recovery.mission_budget_s
         final_reasons = (AbortReason.THRUSTER_FAILURE, AbortReason.MISSION_TIMEOUT)
         if budget is not None and t - mem.started_s > budget and mem.reason not in final_reasons:
-            if mem.phase != Phase.BRAKE:
-                return self._fail(AbortReason.MISSION_TIMEOUT, t, x6)
-            mem.reason, mem.after_brake = AbortReason.MISSION_TIMEOUT, Phase.ABORT
+            if self._end_after_brake(AbortReason.MISSION_TIMEOUT, t, x6):
+                return mem.phase
         if inp.station_xy_yaw is None:
             mem.pose_lost_since = t if mem.pose_lost_since is None else mem.pose_lost_since
         else:

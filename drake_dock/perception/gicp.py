@@ -44,12 +44,14 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from pydrake.math import RigidTransform
 
 from drake_dock.config.perception import GicpConfig
 from drake_dock.perception.goicp import predicted_depth_rms
 from drake_dock.perception.pose_verification import inlier_distance_for
 from drake_dock.station import geometry as sg
 from drake_dock.station.model_cloud import station_model_cloud
+from drake_dock.vehicle import frames
 
 
 @dataclass
@@ -524,13 +526,8 @@ def _refine_open3d(data, model: GicpModel, X_init, config: GicpConfig, round_: R
 def upright_X_SW(X_SW: np.ndarray) -> np.ndarray:
     """The X_SW of an upright station (on the floor, rotated about z only) with the planar part
     (x, y, yaw of the projected x axis) of the station pose X_WS = X_SW^-1."""
-    X_WS = np.linalg.inv(X_SW)
-    yaw = np.arctan2(X_WS[1, 0], X_WS[0, 0])
-    c, s = np.cos(yaw), np.sin(yaw)
-    upright = np.eye(4)
-    upright[:2, :2] = [[c, -s], [s, c]]
-    upright[:2, 3] = X_WS[:2, 3]
-    return np.linalg.inv(upright)
+    planar = frames.planar_from_pose(RigidTransform(np.linalg.inv(X_SW)))
+    return frames.pose_from_planar(*planar).inverse().GetAsMatrix4()
 
 
 def _refine_planar(data, model: GicpModel, X_init, config: GicpConfig, round_: Round):
@@ -538,10 +535,10 @@ def _refine_planar(data, model: GicpModel, X_init, config: GicpConfig, round_: R
     sum_i (n_i . (T p_i - q_i))^2 over a planar increment T = (tx, ty, theta) in S of the
     upright X_init (q_i the closest model point within the round's distance, n_i its normal);
     converged when the increment is below the round's epsilons."""
-    _, tree = model.small_gicp(config.num_threads)
+    cloud, tree = model.small_gicp(config.num_threads)
     normals = model.normals  # the station's outward normals, else small_gicp's k-NN ones
     if normals is None:
-        normals = np.asarray(model.small_gicp(config.num_threads)[0].normals())[:, :3]
+        normals = np.asarray(cloud.normals())[:, :3]
     X = np.asarray(X_init, dtype=float).copy()
     max_sq = round_.distance_m**2
     rot_eps, trans_eps = np.radians(round_.rotation_epsilon_deg), round_.translation_epsilon_m

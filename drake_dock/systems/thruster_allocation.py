@@ -45,8 +45,8 @@ class ThrusterAllocation(LeafSystem):
 
     def _wrench_B(self, context) -> tuple[np.ndarray, float]:
         """The body wrench of the command, remembered for the last command seen: the plant's
-        integrator evaluates the forces three times per step, while the command (the valves')
-        changes only at discrete updates."""
+        integrator evaluates the forces at every stage of every step, while the command (the
+        valves') changes only at discrete updates."""
         u = self._command.Eval(context)
         key = u.tobytes()
         if key != self._last_key:
