@@ -170,16 +170,15 @@ DEFAULT_TICK_COSTS = TickCosts(
 
 
 # DAQP's per-unit costs (persistent dense workspace, N = 25): the factorisation of H is once per
-# tick, in tick_s; an iteration is one rank-one update of the active set's LDL'. Provisional,
-# set from the OSQP costs less the measured QP difference, not fitted: on the quiet machine they
-# estimate a median tick at 1.52 ms where it takes 2.35-2.42 ms of wall time (OSQP's fitted costs:
-# 2.47 ms for 2.75-2.82). A fit under load (``scripts/bench_mpvs.py --calibrate --solver daqp``,
-# load ~2.7) gave tick_s 2.0e-3, qp_iteration_s 1.6e-5, rollout_s 9.9e-5; refit quietly.
+# tick, in tick_s; an iteration is one rank-one update of the active set's LDL'. Fitted on the
+# quiet machine (``scripts/bench_mpvs.py --calibrate --solver daqp``, 3 episodes, 1173 ticks,
+# load < 0.4), the median of three fits (tick_s 1.91-2.04e-3, qp_iteration_s 0.88-1.22e-5,
+# rollout_s 7.95-9.03e-5); the estimate was 0.95-1.04 times the CPU time (5-95 %, median 1.00).
 DAQP_TICK_COSTS = TickCosts(
-    tick_s=1.2e-3,
-    qp_iteration_s=2.0e-5,
+    tick_s=1.92e-3,
+    qp_iteration_s=1.09e-5,
     rho_update_s=0.0,
-    rollout_s=6.0e-5,
+    rollout_s=8.0e-5,
 )
 # Each solver's costs (others: OSQP's).
 TICK_COSTS = {"osqp": DEFAULT_TICK_COSTS, "daqp": DAQP_TICK_COSTS}
