@@ -270,7 +270,7 @@ def test_search_window_gives_the_full_frame_result_and_falls_back():
     frame = render_synthetic(pose, X_WS, K, rng=rng, with_depth=False)
     config = BlobDetectorConfig()
     full = blobs.detect_fiducials(frame.color, K, config)
-    assert blobs._roi_window(full.s_px, frame.color.shape, config) is not None
+    assert blobs.roi_window(full.s_px, frame.color.shape, config) is not None
     windowed = blobs.detect_fiducials(frame.color, K, config, roi_hint_px=full.s_px)
     assert np.all(windowed.valid)
     np.testing.assert_allclose(windowed.s_px, full.s_px, atol=0.05)

@@ -7,7 +7,12 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_dock.config.scenario import load_scenario
 from drake_dock.diagram.builder import build_diagram
-from drake_dock.diagram.ports import ROBOT_INPUTS, ROBOT_OUTPUTS
+from drake_dock.diagram.ports import (
+    OPTIONAL_ROBOT_INPUTS,
+    OPTIONAL_ROBOT_OUTPUTS,
+    ROBOT_INPUTS,
+    ROBOT_OUTPUTS,
+)
 from drake_dock.diagram.sim_robot import SimulatedRobot
 from drake_dock.hardware.robot_io import HardwareRobot
 from drake_dock.util.paths import DIAGRAMS_DIR
@@ -46,6 +51,13 @@ def test_both_robot_sides_export_the_same_ports(variant, tmp_path):
             "frame_time": 1,
             "data_age": 2,
         }
+        # The colour window: the simulated camera draws it, the hardware's sends whole frames.
+        assert _port_types(sim, OPTIONAL_ROBOT_OUTPUTS, "output") == {
+            "color_image_window": ImageRgba8U
+        }
+        assert _port_types(sim, OPTIONAL_ROBOT_INPUTS, "input") == {"color_window": 4}
+        assert not any(hardware.HasOutputPort(name) for name in OPTIONAL_ROBOT_OUTPUTS)
+        assert not any(hardware.HasInputPort(name) for name in OPTIONAL_ROBOT_INPUTS)
     finally:
         hardware.close()
 
@@ -58,7 +70,11 @@ def test_the_builder_connects_every_autonomy_input_on_either_side(variant, tmp_p
         autonomy, robot = built.commander, built.robot
         assert autonomy.get_name() == "autonomy" and isinstance(robot, HardwareRobot)
         inputs = {autonomy.get_input_port(i).get_name() for i in range(autonomy.num_input_ports())}
-        assert inputs == set(ROBOT_OUTPUTS)
+        assert inputs == set(ROBOT_OUTPUTS) | set(OPTIONAL_ROBOT_OUTPUTS)
+        # The hardware cameras send whole frames: the colour window is not connected.
+        context = built.diagram.CreateDefaultContext()
+        window = autonomy.GetInputPort("color_image_window")
+        assert not window.HasValue(autonomy.GetMyContextFromRoot(context))
         # The status inputs of the hardware side are fed by the autonomy's outputs of that name.
         context = built.diagram.CreateDefaultContext()
         robot_context = robot.GetMyContextFromRoot(context)

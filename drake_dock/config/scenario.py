@@ -126,6 +126,9 @@ class CameraParams:
     # twice as fast on this machine's software OpenGL; needs an X display, a private Xvfb is
     # started when there is none, see drake_dock/util/display.py).
     renderer: str = "vtk"
+    # Simulation only: draw the colour frame only within the window the blob detector searches
+    # first when it asks for one (the same pixels; the whole frame when that search fails).
+    color_window: bool = True
     # Delay from a frame's capture to its delivery to the autonomy [s] (the frame carries its
     # capture time).
     latency_s: float = 0.0

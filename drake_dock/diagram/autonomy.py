@@ -6,7 +6,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_dock.config.scenario import Scenario, resolved_recovery
 from drake_dock.diagram.perception import add_station_pose_estimator
-from drake_dock.diagram.ports import ROBOT_OUTPUTS
+from drake_dock.diagram.ports import OPTIONAL_ROBOT_OUTPUTS, ROBOT_OUTPUTS
 from drake_dock.sim.world import episode_world
 from drake_dock.systems.blind_brake import BlindBrake
 from drake_dock.systems.blob_detector import BlobDetector
@@ -29,7 +29,7 @@ EXPORTED_OUTPUTS = {
     ),
     "supervisor": ("phase", "abort_reason", "reference", "attempt"),
     "scheduler": ("weights", "lyapunov"),
-    "blob_detector": ("features_px", "features_valid", "depths"),
+    "blob_detector": ("features_px", "features_valid", "depths", "color_window"),
     "pose_estimate_vector": ("pose_estimate",),
     "thruster_monitor": ("thruster_fault",),
 }
@@ -47,8 +47,10 @@ class Autonomy(Diagram):
         - depth_image (ImageDepth32F)
         - frame_time (1)
         - data_age (2)
+        - color_image_window (ImageRgba8U, optional: the colour image within color_window)
         output_ports:
         - thrust_command (4)
+        - color_window (4: the blob detector's next search window, for a camera that draws it)
         - phase, abort_reason, reference, attempt (supervisor); weights, lyapunov (scheduler)
         - features_px, features_valid, depths (blob detector)
         - station_pose_estimate (StationPoseEstimate), pose_estimate (4), station_cloud
@@ -66,7 +68,7 @@ class Autonomy(Diagram):
         builder = DiagramBuilder()
         K = scenario.camera.intrinsics()
         # Each exported input feeds these systems' inputs of the same name.
-        consumers: dict[str, list] = {name: [] for name in ROBOT_OUTPUTS}
+        consumers: dict[str, list] = {name: [] for name in ROBOT_OUTPUTS | OPTIONAL_ROBOT_OUTPUTS}
 
         # The frames' consumers pair them with the state at their capture time.
         at_frame = builder.AddNamedSystem("state_at_frame_time", StateAtFrameTime())
@@ -78,10 +80,14 @@ class Autonomy(Diagram):
             builder, scenario, oracle_station_pose, realtime, consumers, frame_state
         )
         # The four blob fiducials in the colour image (thesis 6.2.2), gated by the estimate.
-        blobs = builder.AddNamedSystem("blob_detector", BlobDetector(K, scenario.blobs))
+        camera = scenario.camera
+        blobs = builder.AddNamedSystem(
+            "blob_detector",
+            BlobDetector(K, scenario.blobs, image_size=(camera.width, camera.height)),
+        )
         builder.Connect(estimate, blobs.GetInputPort("station_pose_estimate"))
         builder.Connect(frame_state, blobs.GetInputPort("robot_state"))
-        for name in ("color_image", "depth_image"):
+        for name in ("color_image", "depth_image", "color_image_window"):
             consumers[name].append(blobs.GetInputPort(name))
         consumers["frame_time"].append(blobs.GetInputPort("image_time"))
         # Supervisor (phases, references, aborts), weights (5.15)-(5.17), MPVS (5.18)-(5.19).

@@ -28,6 +28,17 @@ ROBOT_INPUTS = {
     # Thrust command u in [-1, 1]^4, eq. (3.3)-(3.4).
     "thrust_command": "vector 4",
 }
+# Outputs and inputs that only some robot sides have (the autonomy works without them): a camera
+# that draws a window of the colour frame alone (the simulated one, camera.color_window) takes the
+# blob detector's search window and gives that drawing.
+OPTIONAL_ROBOT_OUTPUTS = {
+    # The colour image drawn within color_window only (ImageRgba8U; zeros elsewhere).
+    "color_image_window": "ImageRgba8U",
+}
+OPTIONAL_ROBOT_INPUTS = {
+    # x0, y0, x1, y1 [px] of the blob detector's next search window (zeros: none).
+    "color_window": "vector 4",
+}
 
 
 def connect_by_name(builder: DiagramBuilder, source: System, sink: System) -> list[str]:

@@ -39,9 +39,11 @@ class SimulatedRobot(Diagram):
         name: SimulatedRobot
         input_ports:
         - thrust_command (4)
+        - color_window (4, with camera.color_window: the window color_image_window draws)
         output_ports:
         - robot_state (6: the plant's planar state, exact)
         - color_image (ImageRgba8U)
+        - color_image_window (ImageRgba8U, with camera.color_window)
         - depth_image (ImageDepth32F)
         - frame_time (1: capture time of the frames shown, -1 before the first arrives)
         - data_age (2: zeros, the simulation's data are never late)
@@ -128,6 +130,11 @@ class SimulatedRobot(Diagram):
             builder.Connect(state, camera.GetInputPort("robot_state"))
             for name in ("color_image", "depth_image", "frame_time"):
                 builder.ExportOutput(camera.GetOutputPort(name), name)
+            if cam.color_window:  # the colour frame drawn where the blob detector looks
+                builder.ExportInput(camera.GetInputPort("color_window"), "color_window")
+                builder.ExportOutput(
+                    camera.GetOutputPort("color_image_window"), "color_image_window"
+                )
         _export_state_and_age(builder, scenario, odometry, state, camera if with_camera else None)
         builder.BuildInto(self)
         self.set_name("robot")

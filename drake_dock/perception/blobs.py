@@ -546,28 +546,38 @@ def detect_fiducials(
     s_pred_px: np.ndarray | None = None,
     Z_pred: np.ndarray | None = None,
     roi_hint_px: np.ndarray | None = None,
+    *,
+    window_rgb: np.ndarray | None = None,
 ) -> FiducialMatch:
     """One frame: :func:`detect_blob_candidates` then :func:`match_fiducials` (what the
     BlobDetector system runs each update, and what the ``blobs`` benchmark stage times).
 
     ``roi_hint_px`` (4, 2), where the fiducials are expected (last detection or prediction):
-    search a window around them first (fewer background contours, less time) and the whole
-    image only if that does not give all four.
+    search a window around them first (:func:`roi_window`: fewer background contours, less
+    time) and the whole image only if that does not give all four. ``rgb``: the image, or a
+    function that returns it (called only when the whole image is searched). ``window_rgb``: an
+    image of the same size whose pixels in that window are the frame's (the rest may be
+    anything), searched there instead of ``rgb``.
     """
     config = config or BlobDetectorConfig()
-    window = _roi_window(roi_hint_px, rgb.shape, config)
+
+    def whole():
+        return rgb() if callable(rgb) else rgb
+
+    source = window_rgb if window_rgb is not None else whole()
+    window = roi_window(roi_hint_px, source.shape, config)
     if window is not None:
         x0, y0, x1, y1 = window
-        candidates = detect_blob_candidates(rgb[y0:y1, x0:x1], config)
+        candidates = detect_blob_candidates(source[y0:y1, x0:x1], config)
         for c in candidates:
             c.centre_px = c.centre_px + (x0, y0)
         match = match_fiducials(candidates, K, config, s_pred_px, Z_pred)
         if np.all(match.valid):
             return match
-    return match_fiducials(detect_blob_candidates(rgb, config), K, config, s_pred_px, Z_pred)
+    return match_fiducials(detect_blob_candidates(whole(), config), K, config, s_pred_px, Z_pred)
 
 
-def _roi_window(hint_px, shape, config: BlobDetectorConfig):
+def roi_window(hint_px, shape, config: BlobDetectorConfig):
     """(x0, y0, x1, y1) around the hinted fiducials, or None (no usable hint, or too large)."""
     if hint_px is None:
         return None

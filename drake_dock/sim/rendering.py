@@ -13,9 +13,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from pydrake.geometry import ColorRenderCamera, RenderCameraCore
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import CameraInfo
 
 from drake_dock.config.scenario import CameraParams, PlanarPose, Scenario
 from drake_dock.perception.features import X_WO_from_robot_pose
@@ -30,6 +32,12 @@ from drake_dock.sim.station_build import built_station_sdf
 from drake_dock.sim.world import DrawnWorld
 from drake_dock.util.paths import MODELS_DIR, cache_dir
 from drake_dock.vehicle.frames import pose_from_planar
+
+# Colour windows are drawn in blocks of this many pixels (fewer render-target sizes for the engine),
+# at least this many pixels beyond the window asked for (VTK's anti-aliasing pass changes the
+# pixels next to an image's border).
+WINDOW_BLOCK_PX = 32
+WINDOW_GUARD_PX = 8
 
 
 @dataclass
@@ -110,6 +118,9 @@ class RgbdRenderer:
         self._sensor_context = self._sensor.GetMyContextFromRoot(self._context)
         self._pose = None
         self._K = scenario.camera.intrinsics()
+        # The colour image of color_rgba_window (outside the window drawn last: zeros).
+        self._window_image = None
+        self._window_drawn = None
 
     def _set_pose(self, x: float, y: float, yaw: float) -> None:
         pose = (float(x), float(y), float(yaw))
@@ -133,6 +144,46 @@ class RgbdRenderer:
         self._set_pose(x, y, yaw)
         return self._sensor.color_image_output_port().Eval(self._sensor_context).data
 
+    def color_rgba_window(self, x: float, y: float, yaw: float, window) -> tuple[np.ndarray, tuple]:
+        """(image, drawn): the colour image (H, W, 4) uint8 RGBA from the robot pose with only
+        the pixels of ``drawn`` (x0, y0, x1, y1) [px] rendered, zeros elsewhere; ``drawn`` holds
+        ``window`` (x0, y0, x1, y1), grown by WINDOW_GUARD_PX, to contain the principal point
+        (Drake's cameras must) and to blocks of WINDOW_BLOCK_PX. Within ``window`` the pixels are
+        those of :meth:`color_rgba` (a camera of the window's size whose principal point is moved
+        by the window's corner; GL: the same to a rare rounding pixel); cheaper by the pixels not
+        drawn. A view, valid until the next call."""
+        self._set_pose(x, y, yaw)
+        camera = self._sensor.default_color_render_camera()
+        core, info = camera.core(), camera.core().intrinsics()
+        drawn = _block_window(window, info)
+        x0, y0, x1, y1 = drawn
+        crop = CameraInfo(
+            x1 - x0,
+            y1 - y0,
+            info.focal_x(),
+            info.focal_y(),
+            info.center_x() - x0,
+            info.center_y() - y0,
+        )
+        crop_camera = ColorRenderCamera(
+            RenderCameraCore(
+                core.renderer_name(), crop, core.clipping(), core.sensor_pose_in_camera_body()
+            ),
+            False,
+        )
+        query = self._sensor.query_object_input_port().Eval(self._sensor_context)
+        pixels = query.RenderColorImage(
+            crop_camera, self._sensor.default_parent_frame_id(), self._sensor.default_X_PB()
+        ).data
+        if self._window_image is None:
+            self._window_image = np.zeros((info.height(), info.width(), 4), np.uint8)
+        elif self._window_drawn is not None:
+            a0, b0, a1, b1 = self._window_drawn
+            self._window_image[b0:b1, a0:a1] = 0
+        self._window_image[y0:y1, x0:x1] = pixels
+        self._window_drawn = drawn
+        return self._window_image, drawn
+
     def depth(self, x: float, y: float, yaw: float) -> np.ndarray:
         """Depth image (H, W, 1) float32 [m] from the robot pose; a view, valid until the next
         call."""
@@ -146,6 +197,21 @@ class RgbdRenderer:
         return RenderedFrame(
             color=color, depth=depth, X_WO=X_WO_from_robot_pose((x, y, yaw)), K=self._K.copy()
         )
+
+
+def _block_window(window, info) -> tuple[int, int, int, int]:
+    """``window`` (x0, y0, x1, y1) [px] grown by WINDOW_GUARD_PX, to hold the principal point of
+    ``info`` (a CameraInfo) strictly inside and to whole blocks of WINDOW_BLOCK_PX, within the
+    image."""
+    block, guard = WINDOW_BLOCK_PX, WINDOW_GUARD_PX
+    x0, y0, x1, y1 = (float(v) for v in window)
+    x0, y0, x1, y1 = x0 - guard, y0 - guard, x1 + guard, y1 + guard
+    cx, cy = info.center_x(), info.center_y()
+    x0 = max(int(np.floor(min(x0, cx - 1.0) / block)) * block, 0)
+    y0 = max(int(np.floor(min(y0, cy - 1.0) / block)) * block, 0)
+    x1 = min(int(np.ceil(max(x1, cx + 1.0) / block)) * block, info.width())
+    y1 = min(int(np.ceil(max(y1, cy + 1.0) / block)) * block, info.height())
+    return x0, y0, x1, y1
 
 
 def gl_station_sdf(source: Path | None = None) -> Path:

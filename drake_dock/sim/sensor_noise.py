@@ -88,37 +88,42 @@ def rounded_gaussian_table(sigma: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _add_table_noise(pixels, table, seed, channels):
-    """pixels[:, :channels] + table[u] with fresh 16-bit uniforms u, saturated to 0..255; other
-    channels copied. ``pixels`` is (N, C) uint8; the uniforms come from SplitMix64 seeded with
-    ``seed`` (one 64-bit draw per pixel, 16 bits per channel)."""
-    out = np.empty_like(pixels)
-    state = np.uint64(seed)
+def _add_table_noise(image, x0, y0, x1, y1, table, seed, channels):
+    """Copy of the (H, W, C) uint8 ``image`` with table[u] added to channels < ``channels`` of
+    the pixels in columns x0..x1-1 and rows y0..y1-1, saturated to 0..255 (the other pixels and
+    channels copied). The uniforms u of pixel i = row * W + column are SplitMix64's (i + 1)-th
+    draw from ``seed`` (16 bits per channel): counter-based, so a pixel's noise is the same
+    whatever window it is drawn in."""
+    out = image.copy()
+    width = image.shape[1]
     golden = np.uint64(0x9E3779B97F4A7C15)
     mix1, mix2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
     mask = np.uint64(0xFFFF)
-    for i in range(pixels.shape[0]):
-        state += golden
-        z = state
-        z = (z ^ (z >> np.uint64(30))) * mix1
-        z = (z ^ (z >> np.uint64(27))) * mix2
-        z = z ^ (z >> np.uint64(31))
-        for ch in range(pixels.shape[1]):
-            v = np.int32(pixels[i, ch])
-            if ch < channels:
-                v += table[(z >> np.uint64(16 * ch)) & mask]
-                v = 0 if v < 0 else (255 if v > 255 else v)
-            out[i, ch] = v
+    for row in range(y0, y1):
+        for col in range(x0, x1):
+            z = np.uint64(seed) + np.uint64(row * width + col + 1) * golden
+            z = (z ^ (z >> np.uint64(30))) * mix1
+            z = (z ^ (z >> np.uint64(27))) * mix2
+            z = z ^ (z >> np.uint64(31))
+            for ch in range(channels):
+                v = np.int32(image[row, col, ch]) + table[(z >> np.uint64(16 * ch)) & mask]
+                out[row, col, ch] = 0 if v < 0 else (255 if v > 255 else v)
     return out
 
 
-def add_color_noise(rgba: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+def add_color_noise(
+    rgba: np.ndarray, config: NoiseConfig, rng: np.random.Generator, window=None
+) -> np.ndarray:
     """Noisy copy of an RGB(A) uint8 image: additive Gaussian noise of pixel_sigma levels on RGB,
-    rounded and saturated (:func:`rounded_gaussian_table`: cheaper than a float Gaussian field)."""
+    rounded and saturated (:func:`rounded_gaussian_table`: cheaper than a float Gaussian field).
+
+    ``window`` (x0, y0, x1, y1) [px]: only the pixels in it get noise, the same noise they get
+    in the whole image from the same ``rng`` (the rest is copied as it is)."""
     if config.pixel_sigma <= 0:
         return np.array(rgba, copy=True)
     image = np.ascontiguousarray(rgba)
     table = rounded_gaussian_table(float(config.pixel_sigma))
     seed = int(rng.integers(0, 2**63 - 1))
-    pixels = image.reshape(-1, image.shape[-1])
-    return _add_table_noise(pixels, table, seed, 3).reshape(image.shape)
+    height, width = image.shape[:2]
+    x0, y0, x1, y1 = (0, 0, width, height) if window is None else (int(v) for v in window)
+    return _add_table_noise(image, x0, y0, x1, y1, table, seed, 3)

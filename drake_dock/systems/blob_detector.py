@@ -32,6 +32,7 @@ class BlobDetector(LeafSystem):
         - robot_state (6: x, y, yaw, vx, vy, omega; map frame)
         - station_pose_estimate (StationPoseEstimate, optional)
         - image_time (1, optional: time [s] the images were taken, e.g. the camera's frame_time)
+        - color_image_window (ImageRgba8U, optional: the colour image drawn within color_window)
         output_ports:
         - features_px (8: u1, v1, ..., u4, v4 [px], in the order of s_star)
         - features_normalized (8: x1, y1, ... = ((u - cx)/fx, (v - cy)/fy))
@@ -39,11 +40,18 @@ class BlobDetector(LeafSystem):
         - features_valid (4: 1 = detected and ordered this update, 0 = not)
         - timestamp (1: time [s] of the frame behind the outputs: image_time when connected,
           else the time of the update; -1 before the first)
+        - color_window (4: x0, y0, x1, y1 [px] the next update searches first; zeros: none)
 
     Each periodic update detects blobs in the colour image (first in a window around the last
     detection or the prediction, :func:`blobs.detect_fiducials`), puts them in the order of
     ``s_star`` (:func:`blobs.match_fiducials`, gated by the station pose estimate when one is
     connected and valid) and stores the result as discrete state; outputs only copy it.
+
+    The window searched first is also an output, ``color_window``, for a camera that can draw
+    that window alone (the simulated one, SampledRgbdCamera): with ``color_image_window``
+    connected the window search reads that image, and the whole
+    ``color_image`` is read only when the window does not give all four. It needs the image's
+    size (``image_size``, width and height [px]); without it there is no window output.
 
     Depths: the median of valid depth pixels in a small window at each feature; where there is
     none, the depth predicted from the station pose estimate, else the layout fit's depth.
@@ -51,10 +59,16 @@ class BlobDetector(LeafSystem):
     layout fit) when there is one, else their last value: read ``valid`` before using them.
     """
 
-    def __init__(self, K: np.ndarray, config: BlobDetectorConfig | None = None):
+    def __init__(
+        self,
+        K: np.ndarray,
+        config: BlobDetectorConfig | None = None,
+        image_size: tuple[int, int] | None = None,
+    ):
         super().__init__()
         self._K = np.asarray(K, dtype=float).copy()
         self._config = config or BlobDetectorConfig()
+        self._image_shape = None if image_size is None else (int(image_size[1]), int(image_size[0]))
         self._color = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U())
         )
@@ -66,6 +80,9 @@ class BlobDetector(LeafSystem):
             "station_pose_estimate", AbstractValue.Make(StationPoseEstimate())
         )
         self._image_time = self.DeclareVectorInputPort("image_time", 1)
+        self._color_window = self.DeclareAbstractInputPort(
+            "color_image_window", AbstractValue.Make(ImageRgba8U())
+        )
         s_star, Z_star = features.desired_features(self._K)
         self._groups = {}
         for name, init in (
@@ -78,6 +95,18 @@ class BlobDetector(LeafSystem):
             index = self.DeclareDiscreteState(np.asarray(init, dtype=float))
             self._groups[name] = index
             self.DeclareStateOutputPort(name, index)
+        # The window depends on the state and the pose prediction, not on the images (no loop
+        # through a camera that draws it).
+        self.DeclareVectorOutputPort(
+            "color_window",
+            4,
+            self._calc_window,
+            prerequisites_of_calc={
+                self.xd_ticket(),
+                self._state.ticket(),
+                self._estimate.ticket(),
+            },
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._config.period_s, offset_sec=self._config.offset_s, update=self._update
         )
@@ -101,17 +130,38 @@ class BlobDetector(LeafSystem):
             return None, None
         return s_pred, Z_pred
 
-    def _update(self, context, discrete_state):
-        color = self._color.Eval(context).data
-        depth_image = self._depth.Eval(context).data
+    def _search_hint(self, context):
+        """(hint, s_pred, Z_pred): where the next update looks first (the fiducials' last
+        detection when all four were found, else their prediction from the pose estimate) and
+        the prediction."""
         s_pred, Z_pred = self._prediction(context)
         old = context.get_discrete_state(self._groups["features_px"]).get_value().reshape(-1, 2)
-        old_Z = context.get_discrete_state(self._groups["depths"]).get_value()
         old_valid = context.get_discrete_state(self._groups["features_valid"]).get_value()
-        # Look first where the fiducials were (all four found last time) or are predicted.
-        hint = old if np.all(old_valid > 0.5) else s_pred
+        return (old if np.all(old_valid > 0.5) else s_pred), s_pred, Z_pred
+
+    def _calc_window(self, context, output):
+        window = None
+        if self._image_shape is not None:
+            hint = self._search_hint(context)[0]
+            window = blobs.roi_window(hint, self._image_shape, self._config)
+        output.SetFromVector(np.zeros(4) if window is None else np.asarray(window, float))
+
+    def _update(self, context, discrete_state):
+        depth_image = self._depth.Eval(context).data
+        hint, s_pred, Z_pred = self._search_hint(context)
+        old = context.get_discrete_state(self._groups["features_px"]).get_value().reshape(-1, 2)
+        old_Z = context.get_discrete_state(self._groups["depths"]).get_value()
+        window_rgb = None
+        if self._color_window.HasValue(context) and self._image_shape is not None:
+            window_rgb = self._color_window.Eval(context).data
         match = blobs.detect_fiducials(
-            color, self._K, self._config, s_pred, Z_pred, roi_hint_px=hint
+            lambda: self._color.Eval(context).data,
+            self._K,
+            self._config,
+            s_pred,
+            Z_pred,
+            roi_hint_px=hint,
+            window_rgb=window_rgb,
         )
         valid = match.valid
         if s_pred is not None:

@@ -5,7 +5,9 @@ import math
 from typing import Protocol
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
 
 from drake_dock.config.scenario import NoiseConfig
 from drake_dock.sim.sensor_noise import add_color_noise, add_depth_noise
@@ -26,6 +28,13 @@ class FrameRenderer(Protocol):
     def color_rgba(self, x: float, y: float, yaw: float) -> np.ndarray: ...
 
     def depth(self, x: float, y: float, yaw: float) -> np.ndarray: ...
+
+
+class WindowRenderer(FrameRenderer, Protocol):
+    """A FrameRenderer that can draw a window of the colour image alone
+    (:meth:`drake_dock.sim.rendering.RgbdRenderer.color_rgba_window`)."""
+
+    def color_rgba_window(self, x: float, y: float, yaw: float, window) -> tuple: ...
 
 
 class FrameFaults(Protocol):
@@ -50,11 +59,13 @@ class SampledRgbdCamera(LeafSystem):
         name: SampledRgbdCamera
         input_ports:
         - robot_state (6: x, y, yaw, vx, vy, omega)
+        - color_window (4, optional: x0, y0, x1, y1 [px] of color_image_window)
         output_ports:
         - color_image (ImageRgba8U)
         - depth_image (ImageDepth32F)
         - frame_time (1: capture time t_k of the frame shown; -1 before the first arrives)
         - frame_pose (3: x, y, yaw of the robot when the frame was taken)
+        - color_image_window (ImageRgba8U: color_image within color_window, zeros elsewhere)
 
     At each frame time (and at initialisation) the camera latches the robot pose. The outputs at
     time t show the newest frame taken at or before t - latency_s: with no latency the latched
@@ -76,6 +87,12 @@ class SampledRgbdCamera(LeafSystem):
     ``faults`` (:class:`FrameFaults`, the scenario's camera faults) change the noise-free render
     of a frame by its capture time, before the noise; the depth faults draw from
     ``default_rng([seed, k, 3])``.
+
+    ``color_image_window`` is the colour image drawn only within the window its reader asks for
+    on ``color_window`` (the blob detector's search window): its pixels there are those of
+    ``color_image`` (the same render, faults and noise: the colour noise is counter-based per
+    pixel), and a window costs the renderer only its own pixels. Without a window (unconnected,
+    or x1 <= x0) or a renderer that cannot draw one it is the whole image.
     """
 
     def __init__(
@@ -99,7 +116,8 @@ class SampledRgbdCamera(LeafSystem):
         self._latency_s = float(latency_s)
         self._renderer = renderer
         self._depth_noise = depth_noise or (lambda depth, rng: add_depth_noise(depth, noise, rng))
-        # The last noisy image of each stream: {stream: ((k, pose), image)}.
+        # The last noisy image of each stream, and of a colour window:
+        # {stream or "window": (((k, pose), stream or (stream, window)), image)}.
         self._drawn = {}
         self._state_in = self.DeclareVectorInputPort("robot_state", 6)
         # The frame the outputs show: its capture time and the robot pose then (without latency
@@ -123,6 +141,13 @@ class SampledRgbdCamera(LeafSystem):
         )
         self.DeclareStateOutputPort("frame_time", self._time)
         self.DeclareStateOutputPort("frame_pose", self._pose)
+        self._window_in = self.DeclareVectorInputPort("color_window", 4)
+        self.DeclareAbstractOutputPort(
+            "color_image_window",
+            lambda: AbstractValue.Make(ImageRgba8U(width, height)),
+            self._calc_color_window,
+            prerequisites_of_calc={self.xd_ticket(), self._window_in.ticket()},
+        )
 
     def _frozen(self, context) -> bool:
         return self._faults is not None and self._faults.frozen(context.get_time())
@@ -166,16 +191,18 @@ class SampledRgbdCamera(LeafSystem):
         key = (k, *(float(v) for v in pose))
         return key, t, pose, np.random.default_rng([self._seed, k, stream])
 
-    def _draw(self, context, stream: int, draw) -> np.ndarray | None:
+    def _draw(self, context, stream: int, draw, window=None) -> np.ndarray | None:
         """The noisy image of ``stream`` for the shown frame: ``draw(t, pose, rng)``, or the one
-        drawn last when it is the same frame; None before the first frame."""
+        drawn last when it is the same frame; None before the first frame. With ``window`` a
+        drawing of that window alone, kept apart from the whole image's."""
         key, t, pose, rng = self._frame(context, stream)
         if key is None:
             return None
-        drawn = self._drawn.get(stream)
-        if drawn is None or drawn[0] != key:
-            drawn = (key, draw(t, pose, rng))
-            self._drawn[stream] = drawn
+        slot = stream if window is None else (stream, window)
+        drawn = self._drawn.get(stream if window is None else "window")
+        if drawn is None or drawn[0] != (key, slot):
+            drawn = ((key, slot), draw(t, pose, rng))
+            self._drawn[stream if window is None else "window"] = drawn
         return drawn[1]
 
     def _place_station(self, t) -> None:
@@ -184,13 +211,45 @@ class SampledRgbdCamera(LeafSystem):
         if station is not None:
             self._renderer.set_station_pose(*station)
 
-    def _render_color(self, t, pose, rng):
+    def _render_color(self, t, pose, rng, window=None):
+        """The noisy colour image of the frame taken at ``t`` from ``pose``; with ``window``
+        (x0, y0, x1, y1) [px] drawn only within (a block-grown copy of) it."""
         if self._faults is not None:
             self._place_station(t)
-        image = self._renderer.color_rgba(*pose)
+        if window is None:
+            image, drawn = self._renderer.color_rgba(*pose), None
+        else:
+            image, drawn = self._renderer.color_rgba_window(*pose, window)
         if self._faults is not None:
             image = self._faults.color(image, t, pose)
-        return add_color_noise(image, self._noise, rng)
+        return add_color_noise(image, self._noise, rng, drawn)
+
+    def _requested_window(self, context):
+        """The color_window asked for as a tuple of ints, or None (none, empty, or a renderer
+        that cannot draw one)."""
+        if not self._window_in.HasValue(context) or not hasattr(
+            self._renderer, "color_rgba_window"
+        ):
+            return None
+        x0, y0, x1, y1 = (int(round(v)) for v in self._window_in.Eval(context))
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def _calc_color_window(self, context, output):
+        window = self._requested_window(context)
+        if window is None:
+            self._calc_color(context, output)
+            return
+        full = self._drawn.get(COLOR_STREAM)
+        key = self._frame(context, COLOR_STREAM)[0]
+        if full is not None and full[0] == (key, COLOR_STREAM):  # the whole frame is drawn
+            output.get_mutable_value().mutable_data[:] = full[1]
+            return
+
+        def draw(t, pose, rng):
+            return self._render_color(t, pose, rng, window)
+
+        image = self._draw(context, COLOR_STREAM, draw, window)
+        output.get_mutable_value().mutable_data[:] = 0 if image is None else image
 
     def _render_depth(self, t, pose, rng):
         if self._faults is not None:
