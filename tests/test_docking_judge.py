@@ -239,3 +239,36 @@ def test_a_fast_touch_outside_a_mating_attempt_is_unsafe():
     mating = DockingJudge(STATION)
     mating.update(0.0, _state_at(0.004, 0.0, 0.0, 0.08), mating_attempt=True)
     assert mating.unsafe_contacts == [] and len(mating.missed_contacts) == 1
+
+
+def test_the_footprint_circle_skips_no_collision():
+    """station_collision with its bounding-circle quick test against the plain test of every
+    part (the circle made infinite), on random states around the station and through it."""
+    import drake_dock.station.docking as docking
+    from drake_dock.vehicle.dynamics import VehicleParams
+
+    vehicle = VehicleParams()
+    rng = np.random.default_rng(3)
+    states = np.column_stack(
+        [
+            rng.uniform(-0.6, 1.2, 20000),
+            rng.uniform(-0.9, 0.9, 20000),
+            rng.uniform(-np.pi, np.pi, 20000),
+            np.zeros((3, 20000)).T,
+        ]
+    )
+    quick = [docking.station_collision(s, vehicle, False) for s in states]
+    cx, cy, _ = docking.FOOTPRINT_CIRCLE_S
+    plain_circle = (cx, cy, np.inf)
+    try:
+        docking.FOOTPRINT_CIRCLE_S = plain_circle
+        plain = [docking.station_collision(s, vehicle, False) for s in states]
+    finally:
+        docking.FOOTPRINT_CIRCLE_S = (cx, cy, _)
+    assert quick == plain
+    hits = sum(result is not None for result in plain)
+    assert 1000 < hits < 19000  # both outcomes are sampled
+    # The circle holds every vertex of every part.
+    for _, polygon in docking.STATION_FOOTPRINT_S:
+        for vx, vy in polygon:
+            assert np.hypot(vx - cx, vy - cy) <= docking.FOOTPRINT_CIRCLE_S[2] + 1e-12

@@ -79,6 +79,20 @@ STATION_FOOTPRINT_S = (
 )
 
 
+def _bounding_circle(parts) -> tuple[float, float, float]:
+    """(x, y, radius) [m] of a circle in S that holds every vertex of ``parts``' polygons (the
+    centre of their bounding box and the farthest vertex from it)."""
+    vertices = np.array([vertex for _, polygon in parts for vertex in polygon], dtype=float)
+    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    radius = float(np.max(np.linalg.norm(vertices - centre, axis=1)))
+    return float(centre[0]), float(centre[1]), radius
+
+
+# A circle around the whole footprint: a point farther than its radius from its centre is outside
+# every part, and at least (distance - radius) from each (the polygons are convex, inside it).
+FOOTPRINT_CIRCLE_S = _bounding_circle(STATION_FOOTPRINT_S)
+
+
 def _distance_to_polygon(x: float, y: float, polygon) -> float:
     """Distance from (x, y) to a convex polygon (counter-clockwise vertices); 0 inside."""
     inside, best = True, math.inf
@@ -93,13 +107,19 @@ def _distance_to_polygon(x: float, y: float, polygon) -> float:
 
 def station_collision(state_S, vehicle: VehicleParams, tip_in_bore: bool) -> str | None:
     """The station part that the hull (a circle of the hull's radius) overlaps, or that the
-    probe tip is inside of while not in the funnel's bore; None when clear."""
+    probe tip is inside of while not in the funnel's bore; None when clear. Parts are looked at
+    only when the hull or the tip reaches the footprint's bounding circle (FOOTPRINT_CIRCLE_S):
+    what the judge asks at every step while the robot is away."""
     x, y = float(state_S[0]), float(state_S[1])
-    for name, polygon in STATION_FOOTPRINT_S:
-        if _distance_to_polygon(x, y, polygon) < vehicle.hull_radius_m:
-            return f"hull against the {name}"
+    cx, cy, radius = FOOTPRINT_CIRCLE_S
+    if math.hypot(x - cx, y - cy) - radius < vehicle.hull_radius_m:
+        for name, polygon in STATION_FOOTPRINT_S:
+            if _distance_to_polygon(x, y, polygon) < vehicle.hull_radius_m:
+                return f"hull against the {name}"
     if not tip_in_bore:
         tip = probe_tip_S(state_S, probe_tip_offset_m(vehicle))
+        if math.hypot(tip.x - cx, tip.y - cy) > radius:
+            return None
         for name, polygon in STATION_FOOTPRINT_S:
             if _distance_to_polygon(tip.x, tip.y, polygon) == 0.0:
                 return f"probe tip inside the {name}"
