@@ -58,3 +58,43 @@ def test_bad_trial_count_is_a_user_error(tmp_path, capsys):
     scenario.write_text("seed: 1\n")
     assert main(["evaluate-pose", "--scenario", str(scenario), "--trials", "0"]) == 2
     assert "--trials" in capsys.readouterr().err
+
+
+def _depth_error_correlation(camera, rng_seed=0):
+    """Error of one noisy depth frame at the first evaluation pose, and the correlation of
+    horizontally neighbouring errors on the station."""
+    scenario = Scenario()
+    scenario.camera = camera
+    world_camera = ep.WorldCamera(scenario)
+    frame = world_camera.frame(ep.robot_poses_W(scenario)[0])
+    noisy = world_camera.noisy_depth(frame, np.random.default_rng(rng_seed))
+    valid = np.isfinite(frame.depth) & (frame.depth < 2.0) & np.isfinite(noisy) & (noisy > 0)
+    error = np.where(valid, noisy - frame.depth, np.nan)
+    a, b = error[:, :-1].ravel(), error[:, 1:].ravel()
+    both = np.isfinite(a) & np.isfinite(b)
+    return error, float(np.corrcoef(a[both], b[both])[0, 1])
+
+
+def test_the_frames_carry_the_scenarios_depth_error_model():
+    """Table 6.1 and the bench's perception stages see the camera's own depth errors: stereo
+    (correlated between neighbours, sigma_z = z^2 sigma_d / (f b)) in the realistic world,
+    independent Gaussian in the ideal one."""
+    import dataclasses
+
+    from drake_dock.config.scenario import CameraParams
+
+    gaussian = CameraParams().scaled(0.5)
+    stereo = dataclasses.replace(
+        gaussian,
+        depth_model="stereo",
+        baseline_m=0.063,
+        disparity_sigma_px=0.5,
+        disparity_correlation_px=2.0,
+    )
+    _, gaussian_correlation = _depth_error_correlation(gaussian)
+    error, stereo_correlation = _depth_error_correlation(stereo)
+    assert abs(gaussian_correlation) < 0.1
+    assert stereo_correlation > 0.5
+    # sigma_z at ~1.5 m: 1.5^2 * 0.5 / (f * 0.063) with the half-resolution focal length.
+    expected = 1.5**2 * 0.5 / (stereo.fx * 0.063)
+    assert 0.5 * expected < np.nanstd(error) < 2.0 * expected

@@ -2,7 +2,9 @@
 timings of ``drake-dock bench``.
 
 Three robot poses with the station in view at about 1.6, 2.1 and 2.1 m; at each, ``trials``
-trials with fresh sensor noise (the scenario's ``noise``): preprocess the depth image, GO-ICP with
+trials with fresh sensor noise: frames as the scenario's camera takes them (:class:`WorldCamera`:
+the episode world's true camera and station as built, the camera's depth error model, stereo in
+diagrams/sim.yaml). Each trial: preprocess the depth image, GO-ICP with
 verification (the initial pose), then ten GICP tracking updates on fresh frames from that pose,
 filtered as the tracker filters them (the refined pose). Errors are against the true station
 pose: position = Euclidean distance of the station origin, attitude = geodesic angle (2.4.6).
@@ -31,8 +33,9 @@ from drake_dock.perception.gicp import refine, station_gicp_model, station_regis
 from drake_dock.perception.goicp import warm_up
 from drake_dock.perception.pose_verification import estimate_initial_pose
 from drake_dock.perception.preprocess import preprocess_depth
-from drake_dock.sim.rendering import render_frame
-from drake_dock.sim.sensor_noise import add_depth_noise
+from drake_dock.sim.rendering import RenderedFrame, RgbdRenderer
+from drake_dock.sim.stereo_depth import depth_noise_model
+from drake_dock.sim.world import episode_world
 from drake_dock.systems.gicp_tracker import blend_poses, smoothing_weight
 
 # Robot poses in the station frame S: x [m] out of the docking face, y [m], yaw [deg] relative to
@@ -132,21 +135,43 @@ class PosePipeline:
         return np.linalg.inv(result.X_SW), result
 
 
+class WorldCamera:
+    """Frames of ``scenario``'s episode world as its camera takes them: drawn with the world's
+    true camera and the station as built (:func:`~drake_dock.sim.world.episode_world`, the
+    ranges' midpoints as in ``drake-dock dock``), depth errors from the camera's model
+    (:func:`~drake_dock.sim.stereo_depth.depth_noise_model`: stereo in diagrams/sim.yaml,
+    Gaussian in ideal.yaml). Frames carry the nominal camera pose and intrinsics, as perception
+    assumes them."""
+
+    def __init__(self, scenario):
+        self.renderer = RgbdRenderer(scenario, world=episode_world(scenario))
+        self._noise = depth_noise_model(self.renderer.camera, scenario.noise)
+
+    def frame(self, robot_pose) -> RenderedFrame:
+        """The noise-free frame from robot pose (x, y, yaw)."""
+        return self.renderer.render(*(float(v) for v in robot_pose))
+
+    def noisy_depth(self, frame: RenderedFrame, rng: np.random.Generator) -> np.ndarray:
+        """``frame``'s depth image with fresh depth errors drawn from ``rng``."""
+        return self._noise(frame.depth, rng)
+
+
 def evaluate_pose(scenario, trials: int = 5, progress: bool = False):
     """Run the experiment; returns (one summary dict per pose, one dict per trial)."""
 
     pipeline = PosePipeline(scenario)
+    camera = WorldCamera(scenario)
     st = scenario.station_pose
     X_WS_true = st.pose_W().GetAsMatrix4()
     rows, records = [], []
     for index, pose in enumerate(robot_poses_W(scenario)):
-        frame = render_frame(scenario, pose)
+        frame = camera.frame(pose)
         X_WO = frame.X_WO.GetAsMatrix4()
         distance = math.hypot(pose[0] - st.x, pose[1] - st.y)
         for trial in range(trials):
             rng = np.random.default_rng([scenario.seed, index, trial])
             record = {"pose": index + 1, "trial": trial + 1, "distance_m": distance}
-            cloud = pipeline.preprocess(add_depth_noise(frame.depth, scenario.noise, rng), X_WO)
+            cloud = pipeline.preprocess(camera.noisy_depth(frame, rng), X_WO)
             init = pipeline.initialize(cloud, seed=trial) if cloud.valid else None
             record["cloud_points"] = len(cloud.points_W)
             record["goicp_runtime_s"] = init.runtime_s if init else math.nan
@@ -169,8 +194,7 @@ def evaluate_pose(scenario, trials: int = 5, progress: bool = False):
                 gicp_times = []
                 tau = pipeline.config.gicp.smoothing_time_constant_s
                 for k in range(GICP_UPDATES):
-                    noisy = add_depth_noise(frame.depth, scenario.noise, rng)
-                    update = pipeline.preprocess(noisy, X_WO)
+                    update = pipeline.preprocess(camera.noisy_depth(frame, rng), X_WO)
                     if update.valid:
                         X_new, result = pipeline.refine(update, X_WS, tracking=k > 0)
                         gicp_times.append(result.runtime_s)
@@ -304,18 +328,22 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
     0.6 m from the station), ``goicp`` (full SO(3)), ``goicp_planar``, ``gicp`` (one update of
     a tracking sequence from a still robot, small_gicp), ``gicp_open3d`` and ``gicp_moving``
     (small_gicp while the robot approaches).
-    GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a 1 m translation, so
-    that the identity (where its first ICP starts) is no hint; ``goicp_failures`` counts results
-    in a wrong basin, more than 10 cm / 15 deg from the truth (before verification, which
-    rejects flips and retries); a few degrees off is normal, GICP refines it.
+    Frames as the scenario's camera takes them (:class:`WorldCamera`: stereo depth in
+    diagrams/sim.yaml). GO-ICP gets each cloud moved by a random yaw in [-180, 180] deg and a
+    1 m translation, so that the identity (where its first ICP starts) is no hint, and the camera
+    pose moved with it (its optimality gap knows the depth noise, as in the loop);
+    ``goicp_failures`` counts results in a wrong basin, more than 10 cm / 15 deg from the truth
+    (before verification, which rejects flips and retries); a few degrees off is normal, GICP
+    refines it.
     """
 
     pipeline = PosePipeline(scenario)
+    camera = WorldCamera(scenario)
     pose = robot_poses_W(scenario)[1]
-    frame = render_frame(scenario, pose)
+    frame = camera.frame(pose)
     X_WO = frame.X_WO.GetAsMatrix4()
     rng = np.random.default_rng(seed)
-    depths = [add_depth_noise(frame.depth, scenario.noise, rng) for _ in range(repeats)]
+    depths = [camera.noisy_depth(frame, rng) for _ in range(repeats)]
     times = {k: [] for k in ("preprocess", "goicp", "goicp_planar", "gicp", "gicp_open3d")}
     clouds = []
     pipeline.preprocess(depths[0], X_WO)  # warm-up
@@ -325,11 +353,11 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
         times["preprocess"].append(time.perf_counter() - start)
     # The same 0.6 m from the station, where it fills most of the image (the docking approach).
     st = scenario.station_pose
-    near = render_frame(scenario, robot_pose_W(scenario, 0.6, 0.0, 0.0))
+    near = camera.frame(robot_pose_W(scenario, 0.6, 0.0, 0.0))
     X_WO_near = near.X_WO.GetAsMatrix4()
     times["preprocess_near"] = []
     for _ in range(repeats):
-        noisy = add_depth_noise(near.depth, scenario.noise, rng)
+        noisy = camera.noisy_depth(near, rng)
         start = time.perf_counter()
         pipeline.preprocess(noisy, X_WO_near)
         times["preprocess_near"].append(time.perf_counter() - start)
@@ -337,7 +365,9 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
     X_WS = st.pose_W().GetAsMatrix4()
     X_SW = np.linalg.inv(X_WS)
     g = pipeline.config.goicp
-    goicp.register(clouds[0].points_W, pipeline.model, g, distance_transform=pipeline.dt)
+    goicp.register(
+        clouds[0].points_W, pipeline.model, g, distance_transform=pipeline.dt, camera_pose=X_WO
+    )
     times["goicp_failures"] = []
     times["goicp_planar_failures"] = []
     for i, cloud in enumerate(clouds):
@@ -348,7 +378,13 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
         data = cloud.points_W @ X_AW[:3, :3].T + X_AW[:3, 3]
         for key, planar in (("goicp", False), ("goicp_planar", True)):
             params = dataclasses.replace(g, planar_prior=planar, seed=i)
-            result = goicp.register(data, pipeline.model, params, distance_transform=pipeline.dt)
+            result = goicp.register(
+                data,
+                pipeline.model,
+                params,
+                distance_transform=pipeline.dt,
+                camera_pose=X_AW @ X_WO,
+            )
             times[key].append(result.runtime_s)
             position, angle = pose_errors(np.linalg.inv(result.transform), X_AW @ X_WS)
             times[f"{key}_failures"].append(float(position > 0.10 or angle > 15.0))
@@ -370,11 +406,15 @@ def perception_stage_timings(scenario, repeats: int = 10, seed: int = 0) -> dict
             if np.all(np.isfinite(result.X_SW)):
                 X = result.X_SW
             times[key].append(result.runtime_s)
-    times["gicp_moving"] = _moving_tracking_times(scenario, pipeline, pose, X_SW, repeats, rng)
+    times["gicp_moving"] = _moving_tracking_times(
+        scenario, camera, pipeline, pose, X_SW, repeats, rng
+    )
     return times
 
 
-def _moving_tracking_times(scenario, pipeline, pose, X_SW, repeats: int, rng) -> list[float]:
+def _moving_tracking_times(
+    scenario, camera: WorldCamera, pipeline, pose, X_SW, repeats: int, rng
+) -> list[float]:
     """GICP tracking updates while the robot approaches: 1 cm closer and 0.3 deg more yaw per
     0.1 s update (0.1 m/s, 3 deg/s, about the closed loop's hybrid phase), fresh noise each, so
     that the visible model is rebuilt as the viewpoint moves (GicpConfig's reuse fraction)."""
@@ -387,8 +427,7 @@ def _moving_tracking_times(scenario, pipeline, pose, X_SW, repeats: int, rng) ->
     toward /= np.linalg.norm(toward)
     times = []
     for k in range(repeats + 1):
-        frame = render_frame(
-            scenario,
+        frame = camera.frame(
             (
                 pose[0] + 0.01 * k * toward[0],
                 pose[1] + 0.01 * k * toward[1],
@@ -396,7 +435,7 @@ def _moving_tracking_times(scenario, pipeline, pose, X_SW, repeats: int, rng) ->
             ),
         )
         X_WO = frame.X_WO.GetAsMatrix4()
-        cloud = pipeline.preprocess(add_depth_noise(frame.depth, scenario.noise, rng), X_WO)
+        cloud = pipeline.preprocess(camera.noisy_depth(frame, rng), X_WO)
         result = refine(
             cloud.tracking_points_W, model, X_SW, pipeline.config.gicp, (X_WO, pipeline.K), k > 0
         )
