@@ -169,6 +169,20 @@ def test_visible_model_follows_the_viewpoint_not_the_view_direction(model, view)
     moved[:3, 3] += np.array([0.0, 0.1, 0.0])
     rebuilt = fresh.visible_model(np.eye(4), moved, K, 0.02)
     assert rebuilt is not first and len(rebuilt.points) > 0.2 * len(fresh.points)
+    # Back where the first was built (an estimate jittering between two viewpoints): the first
+    # is kept, and the one built nearest the camera is taken.
+    assert fresh.visible_model(np.eye(4), X_WO, K, 0.02) is first
+    near_moved = X_WO.copy()
+    near_moved[:3, 3] += np.array([0.0, 0.08, 0.0])  # 2 cm from `moved`, 8 cm from the first
+    assert fresh.visible_model(np.eye(4), near_moved, K, 0.02) is rebuilt
+    # At most VISIBLE_CACHE_SIZE are kept: the least recently used go first.
+    from drake_dock.perception.gicp import VISIBLE_CACHE_SIZE
+
+    for k in range(VISIBLE_CACHE_SIZE):
+        elsewhere = X_WO.copy()
+        elsewhere[:3, 3] += np.array([0.0, -0.2 * (k + 1), 0.0])
+        fresh.visible_model(np.eye(4), elsewhere, K, 0.02)
+    assert fresh.visible_model(np.eye(4), X_WO, K, 0.02) is not first
 
 
 def test_tracking_update_from_a_good_estimate(model, view):

@@ -54,6 +54,10 @@ from drake_dock.station.model_cloud import station_model_cloud
 from drake_dock.vehicle import frames
 
 
+# Visible models a GicpModel keeps (GicpModel.visible_model).
+VISIBLE_CACHE_SIZE = 8
+
+
 @dataclass
 class GicpResult:
     """Refined alignment; ``X_SW`` maps data (map frame) points into the station frame."""
@@ -85,7 +89,8 @@ class GicpModel:
         self._k = int(covariance_neighbours)
         self._small = None
         self._open3d = None
-        self._visible_cache = None
+        # The visible models built last, newest last: [(camera position in S, model)].
+        self._visible_cache: list[tuple[np.ndarray, GicpModel]] = []
 
     def nearest_distances(self, points: np.ndarray, num_threads: int = 1) -> np.ndarray:
         """Distance [m] from each point (frame S) to its closest model point."""
@@ -106,16 +111,25 @@ class GicpModel:
         position in the station frame stays within ``reuse_distance_fraction`` of its distance
         from where it was built. What a pinhole camera sees of a rigid object depends on that
         position only, not on the camera's orientation, so yawing in place keeps the model;
-        building one costs ~10 ms (normals and covariances of ~9000 points)."""
+        building one costs ~10 ms (normals and covariances of ~9000 points). The last
+        VISIBLE_CACHE_SIZE models are kept, the one built nearest the camera taken: an estimate
+        that jitters by the depth noise (a few cm and degrees at 2-3 m) moves that position back
+        and forth between a few models instead of rebuilding at every update."""
         p_SO = camera_position_S(np.linalg.inv(X_WS), X_WO)
-        cached = self._visible_cache
-        if cached is not None:
-            p_prev, model = cached
-            if np.linalg.norm(p_SO - p_prev) < reuse_distance_fraction * np.linalg.norm(p_SO):
-                return model
+        limit = reuse_distance_fraction * np.linalg.norm(p_SO)
+        best = None
+        for index, (p_built, model) in enumerate(self._visible_cache):
+            distance = np.linalg.norm(p_SO - p_built)
+            if distance < limit and (best is None or distance < best[0]):
+                best = (distance, index)
+        if best is not None:
+            entry = self._visible_cache.pop(best[1])
+            self._visible_cache.append(entry)  # most recently used last
+            return entry[1]
         visible = self.visible_from(X_WS, X_WO, K)
         model = self.subset(visible) if visible.sum() >= 10 else self
-        self._visible_cache = (p_SO, model)
+        self._visible_cache.append((p_SO, model))
+        del self._visible_cache[:-VISIBLE_CACHE_SIZE]
         return model
 
     def subset(self, keep: np.ndarray) -> GicpModel:
