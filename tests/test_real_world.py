@@ -200,3 +200,50 @@ def test_each_ablation_variant_is_the_ideal_world_plus_one_effect():
     assert worlds["pwm_thrusters"].actuation.thrusters == "pwm"
     assert worlds["pwm_thrusters"].odometry == ideal.odometry
     assert worlds["odometry"].actuation == ideal.actuation
+
+
+def test_pwm_valves_skip_no_switch_against_the_valve_model_at_every_tick():
+    """The actuator, whose updates return at once until the next possible switch, against the
+    valve model applied at every timer tick (plan at each period start, valve state and
+    failures at each tick), for commands that change every control period and a valve that
+    sticks open for a while."""
+
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from drake_dock.sim.faults import DrawnFault
+    from drake_dock.sim.valves import pair_forces, thruster_openings, valve_thrust
+
+    config = ActuationConfig(
+        thrusters="pwm", pwm_period_s=0.1, min_pulse_s=0.01, valve_delay_s=0.01
+    )
+    scales = np.array([1.1, 0.9, 1.0, 1.05, 0.95, 1.0, 1.0, 1.02])
+    fault = DrawnFault("thruster_failure", start_s=0.913, end_s=1.37, index=5, mode="stuck_on")
+    rng = np.random.default_rng(4)
+    period = 1.0 / 15.0  # the controller's commands
+    knots = np.arange(0.0, 2.2, period)
+    commands = rng.uniform(-1.0, 1.0, (4, len(knots))) * (rng.random((4, len(knots))) < 0.8)
+    source = PiecewisePolynomial.ZeroOrderHold(knots, commands)
+    builder = DiagramBuilder()
+    command = builder.AddSystem(TrajectorySource(source))
+    actuator = builder.AddSystem(ThrusterActuator(config, scales, [fault]))
+    builder.Connect(command.get_output_port(), actuator.GetInputPort("thrust_command"))
+    simulator = Simulator(builder.Build())
+    context = actuator.GetMyContextFromRoot(simulator.get_context())
+    plans, carry, expected, got = [], np.zeros(4), [], []
+    for k in range(1000):  # 2 s of timer ticks
+        t = k * RESOLUTION_S
+        if k % 50 == 0:
+            plan, carry = plan_period(
+                np.clip(source.value(t).ravel(), -1, 1), carry, t, 0.1, 0.01, RESOLUTION_S
+            )
+            plans = (plans + [plan])[-2:]
+        on = valve_thrust(plans, t, 0.01)
+        stuck = [5] if fault.active(t) else []
+        expected.append(pair_forces(thruster_openings(on, (), stuck), scales))
+        simulator.AdvanceTo(t + 0.5 * RESOLUTION_S)  # the update at t is done
+        got.append(actuator.GetOutputPort("applied_command").Eval(context).copy())
+    np.testing.assert_allclose(np.array(got), np.array(expected), atol=1e-12)
+    # The valves switch at a few ticks of each period, not at every tick.
+    switching = np.mean(np.any(np.diff(np.array(got), axis=0) != 0, axis=1))
+    assert 0.01 < switching < 0.3

@@ -53,7 +53,6 @@ from drake_dock.station import geometry as sg
 from drake_dock.station.model_cloud import station_model_cloud
 from drake_dock.vehicle import frames
 
-
 # Visible models a GicpModel keeps (GicpModel.visible_model).
 VISIBLE_CACHE_SIZE = 8
 
@@ -118,7 +117,7 @@ class GicpModel:
         p_SO = camera_position_S(np.linalg.inv(X_WS), X_WO)
         limit = reuse_distance_fraction * np.linalg.norm(p_SO)
         best = None
-        for index, (p_built, model) in enumerate(self._visible_cache):
+        for index, (p_built, _) in enumerate(self._visible_cache):
             distance = np.linalg.norm(p_SO - p_built)
             if distance < limit and (best is None or distance < best[0]):
                 best = (distance, index)

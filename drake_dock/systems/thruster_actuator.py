@@ -24,7 +24,11 @@ APPLIED = slice(0, 4)  # the applied command (4)
 CARRY = slice(4, 8)  # opening carried over to the next period [s] (signed, 4)
 # The current and the previous period's PulsePlan: start [s], widths (4) [s], signs (4).
 PLANS = (slice(8, 17), slice(17, 26))
-STATE_SIZE = 26
+# The first time [s] after the last update at which the applied command can change (a period
+# start, a valve opening or closing, a failure starting or ending); updates before it keep the
+# state as it is (PWM only).
+NEXT_CHANGE = 26
+STATE_SIZE = 27
 
 
 def _plan_from(vector: np.ndarray) -> PulsePlan:
@@ -50,7 +54,10 @@ class ThrusterActuator(LeafSystem):
 
     The output is piecewise constant between updates, so the plant's integrator never steps
     across a valve switch; a command that changes between updates (a solve finishing, see the
-    controller's compute delay) takes effect at the next one.
+    controller's compute delay) takes effect at the next one. With PWM an update also notes
+    when the output can next change (a period start, a valve edge, a failure's start or end);
+    the updates before then return at once, the state kept: the valves switch a few times per
+    period, and this system updates 50 times per period.
 
     ``faults``: the episode's DrawnFaults (those of other systems are ignored); a
     ``thruster_failure {index, mode}`` keeps that thruster's valve shut (stuck_off) or open at
@@ -67,6 +74,7 @@ class ThrusterActuator(LeafSystem):
         self._command = self.DeclareVectorInputPort("thrust_command", 4)
         initial = np.zeros(STATE_SIZE)
         initial[PLANS[0].start] = initial[PLANS[1].start] = -np.inf  # no period yet
+        initial[NEXT_CHANGE] = -np.inf  # the first update plans
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(RESOLUTION_S, 0.0, self._update)
         self.DeclareVectorOutputPort(
@@ -75,8 +83,10 @@ class ThrusterActuator(LeafSystem):
 
     def _update(self, context, discrete_state):
         t = context.get_time()
-        u = np.clip(np.asarray(self._command.Eval(context), dtype=float), -1.0, 1.0)
         held = context.get_discrete_state(self._state).get_value()
+        if self._pwm and t < held[NEXT_CHANGE] - 0.5 * RESOLUTION_S:
+            return  # nothing switches before then: the state stays (Drake starts from it)
+        u = np.clip(np.asarray(self._command.Eval(context), dtype=float), -1.0, 1.0)
         new = held.copy()
         if not self._pwm:
             new[APPLIED] = self._forces(u, t)
@@ -92,7 +102,21 @@ class ThrusterActuator(LeafSystem):
                 new[CARRY] = carry
                 new[PLANS[0]], new[PLANS[1]] = _plan_to(plans[0]), _plan_to(plans[1])
             new[APPLIED] = self._forces(valve_thrust(plans, t, c.valve_delay_s), t)
+            new[NEXT_CHANGE] = self._next_change(plans, t)
         discrete_state.get_mutable_vector(self._state).SetFromVector(new)
+
+    def _next_change(self, plans: list[PulsePlan], t: float) -> float:
+        """The first time after ``t`` at which the applied command can change: the next period
+        start, a valve of ``plans`` opening or closing, a failure starting or ending."""
+        c = self._config
+        period = c.pwm_period_s
+        times = [(np.floor(t / period + 1e-9) + 1.0) * period]
+        for plan in plans:
+            opens = plan.start_s + c.valve_delay_s
+            times.extend(edge for edge in (opens, *(opens + plan.widths_s)) if edge > t + 1e-9)
+        for failure in self._failures:
+            times.extend(edge for edge in (failure.start_s, failure.end_s) if edge > t + 1e-9)
+        return float(min(times))
 
     def _forces(self, on: np.ndarray, t: float) -> np.ndarray:
         """The pairs' forces of the valve states ``on`` (4, signed) with the failed thrusters."""
