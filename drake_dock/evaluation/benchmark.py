@@ -20,7 +20,8 @@ from drake_dock.evaluation.timing import (
 )
 from drake_dock.perception.blobs import detect_fiducials
 from drake_dock.sim.rendering import RgbdRenderer, render_frame
-from drake_dock.sim.sensor_noise import add_color_noise, add_depth_noise
+from drake_dock.sim.sensor_noise import add_color_noise
+from drake_dock.sim.stereo_depth import depth_noise_model
 
 
 def bench_render(scenario, repeats: int = 30) -> dict[str, StageTiming]:
@@ -73,15 +74,16 @@ def camera_variants(scenario) -> dict:
 
 
 def bench_noise(scenario, repeats: int = 30) -> StageTiming:
-    """ms to add depth + colour noise to one frame at the scenario's camera resolution."""
+    """ms to add depth + colour noise to one frame at the scenario's camera resolution: the
+    camera's depth error model (stereo in diagrams/sim.yaml) on a render at 1.5 m."""
 
-    cam = scenario.camera
     rng = np.random.default_rng(0)
-    depth = np.full((cam.height, cam.width), 2.0, np.float32)
-    rgba = np.full((cam.height, cam.width, 4), 120, np.uint8)
+    frame = render_frame(scenario, (1.5, 0.1, 0.05))
+    depth_noise = depth_noise_model(scenario.camera, scenario.noise)
+    rgba = np.concatenate([frame.color, np.full(frame.depth.shape + (1,), 255, np.uint8)], axis=2)
 
     def once(_):
-        add_depth_noise(depth, scenario.noise, rng)
+        depth_noise(frame.depth, rng)
         add_color_noise(rgba, scenario.noise, rng)
 
     return time_calls(once, repeats)
