@@ -88,6 +88,17 @@ class SupervisorConfig:
     seat_approach_m: float = 0.06
     seat_approach_max_lateral_m: float = 0.03
     seat_approach_max_yaw_deg: float = 6.0
+    # Outside DOCK, closing on what the depth camera last saw of the station (ProximityGuard)
+    # faster than proximity_min_speed_m_s [m/s] and nearer than it could stop is a failure
+    # (station_proximity: BRAKE): nearer than v^2 / (2 proximity_brake_accel_m_s2) +
+    # v proximity_latency_s + proximity_margin_m [m/s^2, s, m] for the speed v toward the
+    # nearest point (control/proximity.py). A guard against flying into the station on a wrong
+    # estimate; half the thrusters' deceleration (0.18 m/s^2), the cloud's age plus a control
+    # period. brake_accel 0 = off.
+    proximity_brake_accel_m_s2: float = 0.09
+    proximity_latency_s: float = 0.3
+    proximity_margin_m: float = 0.05
+    proximity_min_speed_m_s: float = 0.02
     # A DOCK attempt longer than this fails [s].
     dock_timeout_s: float = 40.0
     # BRAKE ends when the robot has rested this long [s] (planar speed [m/s] and yaw rate

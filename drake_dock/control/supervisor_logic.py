@@ -20,6 +20,9 @@
   known station (the FOV constraint re-acquires it), then ALIGN (or SEARCH when the estimate is
   gone) and a new attempt; without attempts left, or for a final reason (station_not_found),
   ABORT at rest.
+* Outside DOCK, closing on what the depth camera last saw of the station faster than it could
+  stop before it (``proximity_*``; control/proximity.py) is a failure too (station_proximity:
+  BRAKE): a wrong estimate must not fly the robot into the station.
 * The mission's budget (``recovery.mission_budget_s``) spent in any phase: BRAKE, then ABORT
   at rest, reason mission_timeout (an episode's time limit no longer finds the robot moving).
 * ABORT (final; zero thrust): after BRAKE, or at once when the odometry is stale (nothing to
@@ -43,6 +46,7 @@ import numpy as np
 
 from drake_dock.config.control import SupervisorConfig
 from drake_dock.config.world import RecoveryConfig
+from drake_dock.control.proximity import closing_too_fast
 from drake_dock.perception.pose_estimate import StationPoseEstimate
 from drake_dock.station.docking import DockingTolerances, docking_errors
 from drake_dock.station.geometry import docked_robot_pose_W, state_in_station
@@ -82,6 +86,7 @@ class AbortReason(enum.IntEnum):
     RETREAT_TIMEOUT = 10
     THRUSTER_FAILURE = 11
     MISSION_TIMEOUT = 12  # recovery.mission_budget_s spent: brake, then end at rest
+    STATION_PROXIMITY = 13  # closing on the seen station outside DOCK too fast to stop
 
     @property
     def text(self) -> str:
@@ -105,6 +110,7 @@ RECOVERABLE_REASONS = frozenset(
         AbortReason.MISSED_MATING,
         AbortReason.DOCK_TIMEOUT,
         AbortReason.RETREAT_TIMEOUT,
+        AbortReason.STATION_PROXIMITY,
     }
 )
 # Reasons that end in ABORT at once, with zero thrust (no braking possible or safe). A thruster
@@ -163,6 +169,9 @@ class SupervisorInputs:
     thruster_stuck_on: bool = False
     # Registrations GO-ICP has completed so far (the initializer's count; None: not known).
     registrations: int | None = None
+    # Clearance [m] from what the depth camera last saw of the station and the unit direction
+    # (2) toward its nearest point (the ProximityGuard's; None: not known).
+    proximity: tuple[float, np.ndarray] | None = None
 
 
 @dataclass
@@ -361,6 +370,8 @@ class SupervisorLogic:
             return AbortReason.NONE
         if inp.solver_failures >= cfg.max_solver_failures:
             return AbortReason.SOLVER_FAILURES
+        if phase != Phase.DOCK and self._closing_on_station(inp, x6):
+            return AbortReason.STATION_PROXIMITY
         if phase == Phase.SEARCH:
             return (
                 AbortReason.STATION_NOT_FOUND if since > cfg.search_budget_s else AbortReason.NONE
@@ -396,6 +407,23 @@ class SupervisorLogic:
         if mem.last_station is not None and self._off_the_seat(x6, mem.last_station):
             return AbortReason.MISSED_MATING
         return AbortReason.NONE
+
+    def _closing_on_station(self, inp: SupervisorInputs, x6) -> bool:
+        """Moving toward what the camera saw of the station too fast to stop before it
+        (control.proximity.closing_too_fast with the proximity_* settings)."""
+        if inp.proximity is None:
+            return False
+        cfg = self.cfg
+        distance, direction = inp.proximity
+        return closing_too_fast(
+            distance,
+            direction,
+            x6[3:5],
+            cfg.proximity_brake_accel_m_s2,
+            cfg.proximity_latency_s,
+            cfg.proximity_margin_m,
+            cfg.proximity_min_speed_m_s,
+        )
 
     def _off_the_seat(self, x6, station_xy_yaw) -> bool:
         """Near the seat but too far off the docking axis or heading to mate from there."""

@@ -15,6 +15,7 @@ from drake_dock.systems.hybrid_weight_scheduler import HybridWeightScheduler
 from drake_dock.systems.mpvs_controller import make_controller
 from drake_dock.systems.oracle_station_pose import OracleStationPose
 from drake_dock.systems.pose_estimate_vector import PoseEstimateVector
+from drake_dock.systems.proximity_guard import ProximityGuard
 from drake_dock.systems.state_at_frame_time import StateAtFrameTime
 from drake_dock.systems.thruster_monitor import ThrusterMonitor
 
@@ -76,7 +77,7 @@ class Autonomy(Diagram):
             consumers[name].append(at_frame.GetInputPort(name))
         frame_state = at_frame.GetOutputPort("state_at_frame")
         # Station pose: GO-ICP + GICP on the depth image (5.1)-(5.2), or the oracle.
-        estimate, registrations = _add_station_pose(
+        estimate, registrations, cloud = _add_station_pose(
             builder, scenario, oracle_station_pose, realtime, consumers, frame_state
         )
         # The four blob fiducials in the colour image (thesis 6.2.2), gated by the estimate.
@@ -92,6 +93,14 @@ class Autonomy(Diagram):
         consumers["frame_time"].append(blobs.GetInputPort("image_time"))
         # Supervisor (phases, references, aborts), weights (5.15)-(5.17), MPVS (5.18)-(5.19).
         _add_control(builder, scenario, estimate, blobs, consumers)
+        if cloud is not None:  # closing on what the camera saw of the station: BRAKE
+            guard = builder.AddNamedSystem(
+                "proximity_guard", ProximityGuard(scenario.vehicle, scenario.control.period_s)
+            )
+            builder.Connect(cloud, guard.GetInputPort("station_cloud"))
+            consumers["robot_state"].append(guard.GetInputPort("robot_state"))
+            supervisor = builder.GetSubsystemByName("supervisor")
+            builder.Connect(guard.GetOutputPort("proximity"), supervisor.GetInputPort("proximity"))
         if registrations is not None:  # GO-ICP's registrations pace SEARCH's stop-and-look
             supervisor = builder.GetSubsystemByName("supervisor")
             builder.Connect(registrations, supervisor.GetInputPort("initial_pose"))
@@ -112,10 +121,11 @@ class Autonomy(Diagram):
 
 
 def _add_station_pose(builder, scenario, oracle: bool, realtime: bool, consumers, frame_state):
-    """The station-pose estimate port (GO-ICP + GICP, or the oracle) and GO-ICP's registration
-    port (None for the oracle); adds the pose vector and, with perception, the exported station
-    cloud (made with ``frame_state``, the robot state at the depth frame's capture)."""
-    registrations = None
+    """The station-pose estimate port (GO-ICP + GICP, or the oracle), GO-ICP's registration port
+    and the station cloud port (both None for the oracle); adds the pose vector and, with
+    perception, the exported station cloud (made with ``frame_state``, the robot state at the
+    depth frame's capture)."""
+    registrations = cloud = None
     if oracle:
         system = OracleStationPose(scenario.station_pose.pose_W())
         estimate = builder.AddNamedSystem("oracle_station_pose", system).get_output_port()
@@ -125,11 +135,11 @@ def _add_station_pose(builder, scenario, oracle: bool, realtime: bool, consumers
         builder.Connect(frame_state, estimator.robot_state)
         estimate = estimator.station_pose_estimate
         builder.ExportOutput(estimator.station_cloud, "station_cloud")
-        registrations = estimator.initial_pose
+        registrations, cloud = estimator.initial_pose, estimator.station_cloud
     builder.ExportOutput(estimate, "station_pose_estimate")
     pose_vector = builder.AddNamedSystem("pose_estimate_vector", PoseEstimateVector())
     builder.Connect(estimate, pose_vector.GetInputPort("station_pose_estimate"))
-    return estimate, registrations
+    return estimate, registrations, cloud
 
 
 def _add_control(builder, scenario, estimate, blobs, consumers) -> None:

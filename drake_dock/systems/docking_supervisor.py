@@ -41,6 +41,7 @@ class DockingSupervisor(LeafSystem):
         - fov_slack (1; optional)
         - data_age (2: odometry, camera [s]; optional)
         - thruster_fault (3: the ThrusterMonitor's; optional)
+        - proximity (3: the ProximityGuard's clearance [m] and direction; optional)
         output_ports:
         - phase (1: Phase code SEARCH 0, ALIGN 1, DOCK 2, DOCKED 3, ABORT 4, BRAKE 5,
           RETREAT 6)
@@ -67,6 +68,7 @@ class DockingSupervisor(LeafSystem):
         self._slack = self.DeclareVectorInputPort("fov_slack", 1)
         self._age = self.DeclareVectorInputPort("data_age", 2)
         self._thruster = self.DeclareVectorInputPort("thruster_fault", 3)
+        self._proximity = self.DeclareVectorInputPort("proximity", 3)
         self._registration = self.DeclareAbstractInputPort(
             "initial_pose", AbstractValue.Make(StationPoseEstimate())
         )
@@ -104,9 +106,16 @@ class DockingSupervisor(LeafSystem):
             registrations=self._registration.Eval(context).registrations
             if self._registration.HasValue(context)
             else None,
+            proximity=self._proximity_input(context),
         )
         logic.step(context.get_time(), inputs)
         state.get_mutable_abstract_state(self._state).set_value(logic.state)
+
+    def _proximity_input(self, context):
+        if not self._proximity.HasValue(context):
+            return None
+        distance, nx, ny = self._proximity.Eval(context)
+        return float(distance), np.array([nx, ny])
 
     def _calc_phase(self, context, output: BasicVector):
         output.SetAtIndex(0, float(self.supervisor_state(context).phase))

@@ -1,0 +1,80 @@
+"""ProximityGuard: how near the robot is to what the depth camera last saw of the station."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from drake_dock.control.proximity import clearance
+from drake_dock.perception.preprocess import StationCloud
+from drake_dock.vehicle.dynamics import VehicleParams
+
+# Points kept of a cloud (a fixed random subset of larger ones) [-].
+MAX_POINTS = 400
+
+
+class ProximityGuard(LeafSystem):
+    """The clearance of the robot from the last valid station cloud and the direction to its
+    nearest point (:func:`drake_dock.control.proximity.clearance`), for the controller's speed
+    limit near the station (``control.proximity_*``).
+
+    .. pydrake_system::
+
+        name: ProximityGuard
+        input_ports:
+        - station_cloud (StationCloud)
+        - robot_state (6)
+        output_ports:
+        - proximity (3: clearance [m] (inf: no cloud yet), unit vector x, y toward the
+          nearest point)
+
+    Every ``period_s`` the planar points of a new valid cloud replace the kept ones (at most
+    MAX_POINTS). The station does not move in the map, so the kept points stay where they were
+    seen while the robot turns away from them or comes too close for the depth camera. The
+    output is computed from the kept points and the current robot state.
+    """
+
+    def __init__(self, vehicle: VehicleParams, period_s: float):
+        super().__init__()
+        self._vehicle = vehicle
+        self._cloud = self.DeclareAbstractInputPort(
+            "station_cloud", AbstractValue.Make(StationCloud())
+        )
+        self._state = self.DeclareVectorInputPort("robot_state", 6)
+        # [count, timestamp of the cloud kept, x0, y0, x1, y1, ...]
+        self._kept = self.DeclareDiscreteState(
+            np.concatenate([[0.0, -np.inf], np.zeros(2 * MAX_POINTS)])
+        )
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
+        self.DeclareVectorOutputPort(
+            "proximity",
+            3,
+            self._calc,
+            prerequisites_of_calc={self.xd_ticket(), self._state.ticket()},
+        )
+
+    def _update(self, context, discrete_state):
+        if not self._cloud.HasValue(context):
+            return
+        cloud = self._cloud.Eval(context)
+        kept = context.get_discrete_state(self._kept).get_value()
+        if not cloud.valid or len(cloud.points_W) == 0 or cloud.timestamp_s == kept[1]:
+            return
+        points = np.asarray(cloud.points_W, dtype=float)[:, :2]
+        if len(points) > MAX_POINTS:
+            pick = np.random.default_rng(0).choice(len(points), MAX_POINTS, replace=False)
+            points = points[np.sort(pick)]
+        new = np.zeros_like(kept)
+        new[0], new[1] = len(points), cloud.timestamp_s
+        new[2 : 2 + 2 * len(points)] = points.reshape(-1)
+        discrete_state.get_mutable_vector(self._kept).SetFromVector(new)
+
+    def kept_points(self, context) -> np.ndarray:
+        """(N, 2) the planar points kept."""
+        kept = context.get_discrete_state(self._kept).get_value()
+        return kept[2 : 2 + 2 * int(kept[0])].reshape(-1, 2)
+
+    def _calc(self, context, output):
+        distance, direction = clearance(
+            self.kept_points(context), self._state.Eval(context), self._vehicle
+        )
+        output.SetFromVector([distance, direction[0], direction[1]])
