@@ -18,3 +18,8 @@ max_duration_s: 90.0
 simulation:
   # No magnet: the probe must reach its seat by the controller alone.
   magnet_capture: false
+# The robot floats on a level floor and the station stands on it: GO-ICP searches yaw (and
+# tilts within 3 deg) instead of all of SO(3). On sim.yaml's stereo frames (scripts/
+# measure_goicp_views.py, 108 trials): as often right and verified, 2.5x less counted work
+# (median 0.07 s instead of 0.17 s, worst 0.34 s instead of 4.2 s); README "Results".
+perception: {goicp: {planar_prior: true}}

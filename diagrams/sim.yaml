@@ -61,3 +61,8 @@ station_build_error: {part_offset_m: [0.0, 0.002], fiducial_offset_m: [0.0, 0.00
 simulation:
   # The real station's magnet pulls the probe into its seat in the last centimetre.
   magnet_capture: true
+# The robot floats on a level floor and the station stands on it: GO-ICP searches yaw (and
+# tilts within 3 deg) instead of all of SO(3). On sim.yaml's stereo frames (scripts/
+# measure_goicp_views.py, 108 trials): as often right and verified, 2.5x less counted work
+# (median 0.07 s instead of 0.17 s, worst 0.34 s instead of 4.2 s); README "Results".
+perception: {goicp: {planar_prior: true}}
