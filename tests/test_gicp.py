@@ -278,3 +278,18 @@ def test_upright_pose_keeps_the_planar_part_of_a_tilted_one():
     np.testing.assert_allclose(
         upright[:3, :3], Rotation.from_euler("z", yaw).as_matrix(), atol=1e-12
     )
+
+
+def test_a_warm_up_refinement_leaves_no_visible_model_behind(view):
+    """The worker's warm-up builds the model and compiles the kernels, and keeps no view: the
+    tracker's first update then builds its own, as the in-process tracker does."""
+    from drake_dock.perception.gicp import refine_against_station, station_gicp_model_cached
+
+    cloud, X_WO, K = view
+    model = station_gicp_model_cached(0.004, 10)
+    model.forget_visible_models()
+    args = (0.004, 10, GicpConfig(), K, cloud.tracking_points_W, np.eye(4), X_WO, False)
+    refine_against_station(*args)
+    assert model._visible_cache  # a refinement keeps the model it saw
+    refine_against_station(*args, warm_up=True)
+    assert not model._visible_cache

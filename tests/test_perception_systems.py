@@ -193,6 +193,16 @@ def test_pipelined_tracker_gives_the_in_process_poses_one_update_later(noisy_dep
         clouds.append(preprocess_depth(depth, K, X_WO, scenario.perception.preprocess, 0.1 * k))
     start = RigidTransform(RotationMatrix.MakeZRotation(math.radians(1.5)), [0.02, 0.0, 0.0])
     initial = StationPoseEstimate(X_WS=start, valid=True, initialization_id=1, source="goicp")
+    # A tracker from a start 1.5 cm away first, in this process: its visible models would be
+    # near enough to reuse, but a tracker starts with none kept (the worker's is a fresh
+    # process).
+    nearby = RigidTransform(RotationMatrix.MakeZRotation(math.radians(1.0)), [0.035, 0.0, 0.0])
+    _tracked_poses(
+        clouds,
+        StationPoseEstimate(X_WS=nearby, valid=True, initialization_id=1, source="goicp"),
+        False,
+        3,
+    )
     direct = _tracked_poses(clouds, initial, False, 5)
     pipelined = _tracked_poses(clouds, initial, True, 6)
     np.testing.assert_array_equal(pipelined[0], start.GetAsMatrix4())  # nothing applied yet

@@ -131,6 +131,11 @@ class GicpModel:
         del self._visible_cache[:-VISIBLE_CACHE_SIZE]
         return model
 
+    def forget_visible_models(self) -> None:
+        """Drop the visible models kept (a tracker's start: which one is reused then depends on
+        that tracker's own updates only, in any process)."""
+        self._visible_cache.clear()
+
     def subset(self, keep: np.ndarray) -> GicpModel:
         """The model restricted to ``keep`` (boolean or index array), prepared afresh."""
         normals = None if self.normals is None else self.normals[keep]
@@ -308,11 +313,17 @@ def refine_against_station(
     X_SW_init: np.ndarray,
     X_WO: np.ndarray,
     tracking: bool,
+    warm_up: bool = False,
 ) -> GicpResult:
     """:func:`refine` against the station model of these parameters, seen from camera X_WO with
-    intrinsics K: the picklable form the pipelined tracker hands to its worker process."""
+    intrinsics K: the picklable form the pipelined tracker hands to its worker process.
+    ``warm_up``: a call that only builds the model and compiles the kernels; it leaves no
+    visible model behind."""
     model = station_gicp_model_cached(spacing_m, covariance_neighbours)
-    return refine(data_W, model, X_SW_init, config, (X_WO, K), tracking)
+    result = refine(data_W, model, X_SW_init, config, (X_WO, K), tracking)
+    if warm_up:
+        model.forget_visible_models()
+    return result
 
 
 def alignment_quality(

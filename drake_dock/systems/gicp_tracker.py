@@ -149,7 +149,9 @@ class GicpTracker(LeafSystem):
                 niceness=0 if realtime else 10,
             )
         else:
-            self._model()  # built now, not in the first update
+            # Built now, not in the first update; the views of earlier trackers in this process
+            # forgotten (GicpModel.visible_model reuses the nearest kept one).
+            self._model().forget_visible_models()
         self._cloud = self.DeclareAbstractInputPort(
             "station_cloud", AbstractValue.Make(StationCloud())
         )
@@ -289,7 +291,8 @@ def _warm_up_refinement(spacing_m: float) -> tuple:
     builds the model and compiles the kernels in the worker."""
 
     points = station_registration_cloud(max(spacing_m, 0.01))[0]
-    return points, np.eye(4), X_WO_from_robot_pose((1.5, 0.0, 0.0)).GetAsMatrix4(), False
+    X_WO = X_WO_from_robot_pose((1.5, 0.0, 0.0)).GetAsMatrix4()
+    return points, np.eye(4), X_WO, False, True  # (tracking False, warm_up True)
 
 
 def _check(config: PerceptionConfig) -> None:
