@@ -130,6 +130,12 @@ def test_the_camera_draws_the_window_it_is_asked_for_with_the_frames_noise():
         camera.GetOutputPort("color_image_window").Eval(context).data, whole
     )
     assert [call[0] for call in renderer.calls] == ["window", "color"]
+    # A window of a frame already drawn whole is taken from it: no render.
+    camera.GetInputPort("color_window").FixValue(context, window)
+    np.testing.assert_array_equal(
+        camera.GetOutputPort("color_image_window").Eval(context).data, whole
+    )
+    assert [call[0] for call in renderer.calls] == ["window", "color"]
 
 
 CAMERA = CameraParams().scaled(0.5)

@@ -117,7 +117,7 @@ class SampledRgbdCamera(LeafSystem):
         self._renderer = renderer
         self._depth_noise = depth_noise or (lambda depth, rng: add_depth_noise(depth, noise, rng))
         # The last noisy image of each stream, and of a colour window:
-        # {stream or "window": (((k, pose), stream or (stream, window)), image)}.
+        # {stream or "window": (((k, pose), window or None), image)}.
         self._drawn = {}
         self._state_in = self.DeclareVectorInputPort("robot_state", 6)
         # The frame the outputs show: its capture time and the robot pose then (without latency
@@ -198,11 +198,11 @@ class SampledRgbdCamera(LeafSystem):
         key, t, pose, rng = self._frame(context, stream)
         if key is None:
             return None
-        slot = stream if window is None else (stream, window)
-        drawn = self._drawn.get(stream if window is None else "window")
-        if drawn is None or drawn[0] != (key, slot):
-            drawn = ((key, slot), draw(t, pose, rng))
-            self._drawn[stream if window is None else "window"] = drawn
+        cache = stream if window is None else "window"
+        drawn = self._drawn.get(cache)
+        if drawn is None or drawn[0] != (key, window):
+            drawn = ((key, window), draw(t, pose, rng))
+            self._drawn[cache] = drawn
         return drawn[1]
 
     def _place_station(self, t) -> None:
@@ -226,7 +226,7 @@ class SampledRgbdCamera(LeafSystem):
 
     def _requested_window(self, context):
         """The color_window asked for as a tuple of ints, or None (none, empty, or a renderer
-        that cannot draw one)."""
+        that is not a :class:`WindowRenderer`)."""
         if not self._window_in.HasValue(context) or not hasattr(
             self._renderer, "color_rgba_window"
         ):
@@ -241,7 +241,7 @@ class SampledRgbdCamera(LeafSystem):
             return
         full = self._drawn.get(COLOR_STREAM)
         key = self._frame(context, COLOR_STREAM)[0]
-        if full is not None and full[0] == (key, COLOR_STREAM):  # the whole frame is drawn
+        if full is not None and full[0] == (key, None):  # the whole frame is drawn
             output.get_mutable_value().mutable_data[:] = full[1]
             return
 
