@@ -14,8 +14,8 @@ MAX_POINTS = 400
 
 class ProximityGuard(LeafSystem):
     """The clearance of the robot from the last valid station cloud and the direction to its
-    nearest point (:func:`drake_dock.control.proximity.clearance`), for the controller's speed
-    limit near the station (``control.proximity_*``).
+    nearest point (:func:`drake_dock.control.proximity.clearance`), for the supervisor's
+    braking test near the station (``station_proximity``, ``control.supervisor.proximity_*``).
 
     .. pydrake_system::
 
