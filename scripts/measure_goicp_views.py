@@ -45,11 +45,13 @@ import numpy as np
 
 from drake_dock.config.scenario import load_scenario
 from drake_dock.evaluation.episode import START_CLEARANCE_M
-from drake_dock.evaluation.pose_experiment import PosePipeline, pose_errors, robot_pose_W
+from drake_dock.evaluation.pose_experiment import (
+    PosePipeline,
+    WorldCamera,
+    pose_errors,
+    robot_pose_W,
+)
 from drake_dock.sim.models import on_lab_floor
-from drake_dock.sim.rendering import RgbdRenderer
-from drake_dock.sim.stereo_depth import depth_noise_model
-from drake_dock.sim.world import episode_world
 from drake_dock.systems.gicp_tracker import blend_poses, smoothing_weight
 
 POSITION_OK_M = 0.02
@@ -136,21 +138,19 @@ def views(args, scenario) -> list[dict]:
 
 def measure(args) -> list[dict]:
     scenario = load_scenario(args.scenario, data=overrides_yaml(args.set))
-    world = episode_world(scenario)
-    renderer = RgbdRenderer(scenario, world=world)
-    noise = depth_noise_model(renderer.camera, scenario.noise)
+    camera = WorldCamera(scenario)
     pipe = PosePipeline(scenario)
     X_WS_true = scenario.station_pose.pose_W().GetAsMatrix4()
     tau = scenario.perception.gicp.smoothing_time_constant_s
     rows = []
     for index, view in enumerate(views(args, scenario)):
-        frame = renderer.render(*view["pose"])
+        frame = camera.frame(view["pose"])
         X_WO = frame.X_WO.GetAsMatrix4()
         for trial in range(view["seeds"]):
             rng = np.random.default_rng([args.seed, index, trial])
             row = {k: v for k, v in view.items() if k not in ("seeds", "pose")}
             row["trial"] = trial
-            cloud = pipe.preprocess(noise(frame.depth, rng), X_WO, seed=trial)
+            cloud = pipe.preprocess(camera.noisy_depth(frame, rng), X_WO, seed=trial)
             row["cloud_points"] = len(cloud.points_W)
             start = time.perf_counter()
             init = pipe.initialize(cloud, seed=trial) if cloud.valid else None
@@ -168,7 +168,9 @@ def measure(args) -> list[dict]:
                 row["goicp_pos_m"], row["goicp_att_deg"] = pose_errors(init.X_WS, X_WS_true)
                 X_WS = init.X_WS
                 for k in range(1 + args.gicp_updates):
-                    update = cloud if k == 0 else pipe.preprocess(noise(frame.depth, rng), X_WO)
+                    update = (
+                        cloud if k == 0 else pipe.preprocess(camera.noisy_depth(frame, rng), X_WO)
+                    )
                     if not update.valid:
                         continue
                     X_new, result = pipe.refine(update, X_WS, tracking=k > 0)
