@@ -78,3 +78,24 @@ def test_odometry_lost_for_good_brakes_blind_and_ends_at_rest():
     thrusting = np.any(np.abs(log.thrust) > 1e-6, axis=1) & (log.times >= aborted)
     assert np.any(thrusting)
     assert log.times[thrusting].max() <= aborted + 2.0 + 1e-6  # recovery.blind_brake_max_s
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_a_wrong_estimate_that_passes_every_check_is_stopped_by_the_guard(guard):
+    # The estimate puts the station 1.2 m deeper than it is: the aligned pose it gives lies
+    # inside the real station, and ALIGN flies there at full speed.
+    settings = "" if guard else "control: {supervisor: {proximity_brake_accel_m_s2: 0.0}}\n"
+    settings += "" if guard else "max_duration_s: 20.0\n"  # the contact comes at ~10 s
+    result = _episode(
+        settings
+        + "recovery: {max_attempts: 1}\n"
+        + "faults: [{kind: estimate_offset, dx_m: [-1.2], start_s: [0.0]}]"
+    )
+    metrics = result.metrics
+    if not guard:  # the danger is real: without the guard the robot hits the station
+        assert metrics["outcome"] == "unsafe" and metrics["first_contact_s"] is not None
+        return
+    assert metrics["abort_reason"] == "station_proximity", metrics["abort_reason"]
+    assert metrics["outcome"] == "safe_abort", metrics["unsafe_reasons"]
+    assert metrics["first_contact_s"] is None and metrics["missed_contacts"] == 0
+    assert metrics["final_speed_m_s"] < 0.02

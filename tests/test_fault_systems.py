@@ -1,13 +1,14 @@
 """Each fault through the ports of the system that owns its signal: odometry (dropout, jump), the
 thrusters (a stuck valve), the plant's docking contact (a station bump), the controller (a solver
-stall) and the GO-ICP initialiser (a flipped first registration)."""
+stall), the GO-ICP initialiser (a flipped first registration) and the estimate's offset (a wrong
+estimate that passes every check)."""
 
 import math
 
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -20,12 +21,13 @@ from drake_dock.config.world import ActuationConfig, OdometryConfig
 from drake_dock.control.mpvs_policy import STATUS_OK, ControlOutput
 from drake_dock.diagram.perception import add_station_pose_estimator
 from drake_dock.perception.pose_estimate import StationPoseEstimate
-from drake_dock.sim.faults import DrawnFault
+from drake_dock.sim.faults import DrawnFault, compose_planar
 from drake_dock.sim.rendering import render_frame
 from drake_dock.sim.sensor_noise import add_depth_noise
 from drake_dock.station.contact import ContactParams
 from drake_dock.station.geometry import docked_robot_pose_W
 from drake_dock.systems.docking_contact import DockingContact
+from drake_dock.systems.estimate_offset import EstimateOffset
 from drake_dock.systems.mpvs_controller import MpvsController
 from drake_dock.systems.odometry_sensor import OdometrySensor
 from drake_dock.systems.thruster_actuator import ThrusterActuator
@@ -238,3 +240,39 @@ def test_goicp_flip_returns_the_twin_once_and_the_tracker_rejects_it():
     final = _read(simulator, tracker, "station_pose_estimate")
     assert final.valid and final.initialization_id == 2
     assert np.linalg.norm(final.X_WS.translation()) < 0.01
+
+
+def test_estimate_offset_moves_valid_estimates_in_their_station_frame_while_on():
+    faults = [
+        DrawnFault("estimate_offset", 1.0, 2.0, offset=(-0.3, 0.05, math.radians(4.0))),
+        DrawnFault("estimate_offset", 1.5, 3.0, offset=(0.1, 0.0, 0.0)),
+        DrawnFault("station_bump", 0.0, math.inf, offset=(1.0, 1.0, 1.0)),  # not its kind
+    ]
+    system = EstimateOffset(faults)
+    context = system.CreateDefaultContext()
+    station = (0.4, -0.2, math.radians(30.0))
+    X_WS = RigidTransform(RollPitchYaw(0, 0, station[2]), [station[0], station[1], 0.0])
+    estimate = StationPoseEstimate(X_WS=X_WS, valid=True, fitness=0.8, timestamp_s=0.5)
+    port = system.GetInputPort("station_pose_estimate")
+    port.FixValue(context, estimate)
+    out = system.GetOutputPort("station_pose_estimate")
+
+    def planar_at(t):
+        context.SetTime(t)
+        value = out.Eval(context)
+        assert value.fitness == 0.8 and value.timestamp_s == 0.5 and value.valid
+        return np.array(planar_from_pose(value.X_WS))
+
+    np.testing.assert_allclose(planar_at(0.5), station, atol=1e-12)  # not yet
+    first = compose_planar(station, faults[0].offset)
+    np.testing.assert_allclose(planar_at(1.2), first, atol=1e-12)
+    both = compose_planar(first, faults[1].offset)  # composed in the scenario's order
+    np.testing.assert_allclose(planar_at(1.7), both, atol=1e-12)
+    np.testing.assert_allclose(
+        planar_at(2.5), compose_planar(station, faults[1].offset), atol=1e-12
+    )
+    # An invalid estimate passes as it came (its pose is not used).
+    port.FixValue(context, StationPoseEstimate(X_WS=X_WS, valid=False))
+    context.SetTime(1.2)
+    assert not out.Eval(context).valid
+    np.testing.assert_allclose(out.Eval(context).X_WS.GetAsMatrix4(), X_WS.GetAsMatrix4())

@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
 from drake_dock.config.control import SupervisorConfig
-from drake_dock.control.proximity import clearance, closing_too_fast
+from drake_dock.control.proximity import clearance, closing_too_fast, merge_seen_points
 from drake_dock.control.supervisor_logic import (
     AbortReason,
     Phase,
@@ -72,7 +72,7 @@ def _cloud(points_xy, t, valid=True):
     return StationCloud(points_W=points, valid=valid, timestamp_s=t)
 
 
-def test_the_guard_keeps_the_last_valid_cloud_and_measures_from_the_current_pose():
+def test_the_guard_keeps_what_it_saw_and_measures_from_the_current_pose():
     guard = ProximityGuard(VEHICLE, 0.1)
     context = guard.CreateDefaultContext()
     x6 = np.array([1.0, 0.0, 0.0, -0.1, 0.0, 0.0])  # probe tip at x = 0.7
@@ -91,12 +91,41 @@ def test_the_guard_keeps_the_last_valid_cloud_and_measures_from_the_current_pose
     guard.GetInputPort("robot_state").FixValue(context, x6 + [-0.4, 0, 0, 0, 0, 0])
     simulator.AdvanceTo(0.25)
     assert guard.GetOutputPort("proximity").Eval(context)[0] == pytest.approx(0.1)
-    # A new cloud replaces them; a large one is kept as MAX_POINTS of its points.
-    many = np.column_stack([np.full(1000, -0.5), np.linspace(-0.3, 0.3, 1000)])
-    guard.GetInputPort("station_cloud").FixValue(context, _cloud(many, 1.2))
+    # A later cloud without the face (the face closer than the camera's range) adds its
+    # points to the face's: the face still sets the clearance.
+    panel = np.column_stack([np.full(31, 0.05), np.linspace(-0.3, 0.3, 31)])
+    guard.GetInputPort("station_cloud").FixValue(context, _cloud(panel, 1.2))
     simulator.AdvanceTo(0.35)
-    assert len(guard.kept_points(context)) == MAX_POINTS
-    assert guard.GetOutputPort("proximity").Eval(context)[0] == pytest.approx(0.8, abs=0.01)
+    assert len(guard.kept_points(context)) == 21 + 31
+    assert guard.GetOutputPort("proximity").Eval(context)[0] == pytest.approx(0.1)
+    # Seen too much: the MAX_POINTS nearest the robot are kept.
+    far = np.column_stack([np.full(2000, -2.0), np.linspace(-10.0, 10.0, 2000)])
+    guard.GetInputPort("station_cloud").FixValue(context, _cloud(far, 1.3))
+    simulator.AdvanceTo(0.45)
+    kept = guard.kept_points(context)
+    assert len(kept) == MAX_POINTS
+    assert np.isin(face[:, 1], kept[:, 1]).all() and np.isin(panel[:, 1], kept[:, 1]).all()
+    assert guard.GetOutputPort("proximity").Eval(context)[0] == pytest.approx(0.1)
+
+
+def test_merge_seen_points_keeps_one_point_per_cell_the_newest_and_the_nearest():
+    rng = np.random.default_rng(3)
+    kept, new = rng.uniform(-0.5, 0.5, (300, 2)), rng.uniform(-0.5, 0.5, (200, 2))
+    cell = 0.05
+    merged = merge_seen_points(kept, new, (0.2, 0.1), 10_000, cell)
+    # Brute force: walk the new points, then the kept, and take each cell's first.
+    seen, expect = set(), []
+    for p in [*new, *kept]:
+        key = (math.floor(p[0] / cell), math.floor(p[1] / cell))
+        if key not in seen:
+            seen.add(key)
+            expect.append(tuple(p))
+    assert sorted(map(tuple, merged)) == sorted(expect)
+    # Capped: the cap nearest (0.2, 0.1) of those, by brute force again.
+    capped = merge_seen_points(kept, new, (0.2, 0.1), 50, cell)
+    nearest = sorted(expect, key=lambda p: math.hypot(p[0] - 0.2, p[1] - 0.1))[:50]
+    assert sorted(map(tuple, capped)) == sorted(nearest)
+    assert merge_seen_points(np.zeros((0, 2)), np.zeros((0, 2)), (0, 0), 5, cell).shape == (0, 2)
 
 
 STATION = np.array([0.0, 0.0, 0.0])

@@ -30,6 +30,7 @@ FAULT_KINDS = {
     "station_bump": ("dx_m", "dy_m", "dyaw_deg"),
     "solver_stall": ("extra_ms",),
     "goicp_flip": (),
+    "estimate_offset": ("dx_m", "dy_m", "dyaw_deg"),
 }
 # kind -> the system that applies it.
 FAULT_OWNERS = {
@@ -45,6 +46,7 @@ FAULT_OWNERS = {
     "station_bump": "plant",
     "solver_stall": "solver",
     "goicp_flip": "goicp",
+    "estimate_offset": "perception",
 }
 THRUSTER_FAILURE_MODES = ("stuck_off", "stuck_on")
 # Index -1 draws the fiducial (0..3) or the thruster (0..7) per episode.
@@ -77,7 +79,8 @@ class FaultConfig:
     # depth_dropout: fraction of the depth pixels without return [-] (range).
     fraction: list[float] = _range(0.5)
     # odometry_jump: the motion-capture frame's jump, in the map [m, m, deg]; station_bump:
-    # the station's move, in the station frame [m, m, deg] (ranges).
+    # the station's move, in the station frame; estimate_offset: where the station-pose
+    # estimate puts the station, in the estimated station frame [m, m, deg] (ranges).
     dx_m: list[float] = _range(0.0)
     dy_m: list[float] = _range(0.0)
     dyaw_deg: list[float] = _range(0.0)

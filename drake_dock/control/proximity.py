@@ -4,10 +4,10 @@ before it (#14: a guard that does not trust the station estimate).
 The controller flies to poses computed from the station estimate. When that estimate is wrong
 (a registration that slid, a lost track re-registered to a wrong pose) a RETREAT or ALIGN can
 fly into the real station at full speed, and only the ground-truth judge would notice. The guard
-reads what the camera saw instead: the points of the last valid station cloud, in the map frame,
-where the station stays. Outside DOCK (which touches the station on purpose), a robot moving
-toward the nearest of them faster than it could stop before it is a failure for the supervisor
-(``AbortReason.STATION_PROXIMITY``): it brakes.
+reads what the camera saw instead: the points of the station clouds, in the map frame, where the
+station stays (:func:`merge_seen_points`). Outside DOCK (which touches the station on purpose),
+a robot moving toward the nearest of them faster than it could stop before it is a failure for
+the supervisor (``AbortReason.STATION_PROXIMITY``): it brakes.
 """
 
 from __future__ import annotations
@@ -18,6 +18,28 @@ import numpy as np
 
 from drake_dock.station.contact import probe_tip_offset_m
 from drake_dock.vehicle.dynamics import VehicleParams
+
+
+def merge_seen_points(
+    kept_xy: np.ndarray, new_xy: np.ndarray, robot_xy, max_points: int, cell_m: float
+) -> np.ndarray:
+    """The planar points seen of the station after a new cloud: one point per ``cell_m`` grid
+    cell of the union of ``new_xy`` and ``kept_xy`` (N, 2), the new cloud's where it has one
+    (it is the fresher), at most ``max_points``: those nearest ``robot_xy``. Points stay where
+    they were seen: the guide in front of the station leaves the depth camera's range (closer
+    than ``preprocess.depth_min_m``) before the robot reaches it."""
+    points = np.concatenate(
+        [np.asarray(new_xy, float).reshape(-1, 2), np.asarray(kept_xy, float).reshape(-1, 2)]
+    )
+    if len(points) == 0:
+        return points
+    cells = np.floor(points / cell_m).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)
+    first = np.sort(first)
+    if len(first) > max_points:
+        distance = np.linalg.norm(points[first] - np.asarray(robot_xy, float)[:2], axis=1)
+        first = np.sort(first[np.argsort(distance, kind="stable")[:max_points]])
+    return points[first]
 
 
 def clearance(points_xy: np.ndarray, x6, vehicle: VehicleParams) -> tuple[float, np.ndarray]:

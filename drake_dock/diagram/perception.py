@@ -9,6 +9,7 @@ from drake_dock.config.scenario import Scenario, perception_config
 from drake_dock.perception.gicp import station_registration_cloud
 from drake_dock.sim.faults import of_kind
 from drake_dock.sim.world import episode_world
+from drake_dock.systems.estimate_offset import EstimateOffset
 from drake_dock.systems.gicp_tracker import GicpTracker
 from drake_dock.systems.goicp_initializer import GoIcpInitializer
 from drake_dock.systems.pipelined_preprocessor import PipelinedPointCloudPreprocessor
@@ -76,6 +77,11 @@ def add_station_pose_estimator(
     builder.Connect(initializer.GetOutputPort("initial_pose"), tracker.GetInputPort("initial_pose"))
     estimate = tracker.GetOutputPort("station_pose_estimate")
     builder.Connect(estimate, initializer.GetInputPort("tracking_status"))
+    offsets = of_kind(episode_world(scenario).faults, "estimate_offset")
+    if offsets:  # a wrong estimate that passes every check, for the estimate's consumers
+        offset = builder.AddNamedSystem("estimate_offset", EstimateOffset(offsets))
+        builder.Connect(estimate, offset.GetInputPort("station_pose_estimate"))
+        estimate = offset.GetOutputPort("station_pose_estimate")
     return StationPoseEstimator(
         depth_image=preprocessor.GetInputPort("depth_image"),
         robot_state=preprocessor.GetInputPort("robot_state"),

@@ -10,9 +10,9 @@ the simulation's autonomy (times from the emulator's start):
 * the plant: ``station_bump`` (the contact and the judge's station move; the rendered frames keep
   the station where it was: the emulator's renderer is the nominal scene).
 
-``solver_stall`` and ``goicp_flip`` belong to the autonomy, which applies them itself. The
-link faults of the hardware tests (malformed, out-of-order and flooded messages, a clock jump)
-are the emulator's options, not scenario faults.
+``solver_stall``, ``goicp_flip`` and ``estimate_offset`` belong to the autonomy, which applies
+them itself. The link faults of the hardware tests (malformed, out-of-order and flooded messages,
+a clock jump) are the emulator's options, not scenario faults.
 """
 
 from __future__ import annotations

@@ -36,7 +36,8 @@ class DrawnFault:
     scale: float = 1.0
     flicker_hz: float = 0.0
     fraction: float = 0.0
-    # (dx [m], dy [m], dyaw [rad]): odometry_jump in the map, station_bump in the station frame.
+    # (dx [m], dy [m], dyaw [rad]): odometry_jump in the map, station_bump in the station frame,
+    # estimate_offset in the estimated station frame.
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mode: str = ""
     extra_s: float = 0.0

@@ -4,12 +4,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from drake_dock.control.proximity import clearance
+from drake_dock.control.proximity import clearance, merge_seen_points
 from drake_dock.perception.preprocess import StationCloud
 from drake_dock.vehicle.dynamics import VehicleParams
 
-# Points kept of a cloud (a fixed random subset of larger ones) [-].
-MAX_POINTS = 400
+# Points kept (the nearest to the robot when more were seen) [-], one per grid cell [m].
+MAX_POINTS = 600
+CELL_M = 0.01
 
 
 class ProximityGuard(LeafSystem):
@@ -27,10 +28,14 @@ class ProximityGuard(LeafSystem):
         - proximity (3: clearance [m] (inf: no cloud yet), unit vector x, y toward the
           nearest point)
 
-    Every ``period_s`` the planar points of a new valid cloud replace the kept ones (at most
-    MAX_POINTS). The station does not move in the map, so the kept points stay where they were
-    seen while the robot turns away from them or comes too close for the depth camera. The
-    output is computed from the kept points and the current robot state.
+    Every ``period_s`` the planar points of a new valid cloud join the kept ones
+    (:func:`~drake_dock.control.proximity.merge_seen_points`: one per CELL_M cell, the newest,
+    at most MAX_POINTS nearest the robot). The station does not move in the map, so the points
+    stay where they were seen while the robot turns away from them or comes too close for the
+    depth camera: the funnel's mouth leaves the cloud when the probe is ~0.3 m from it (sim.yaml,
+    ``depth_min_m`` 0.15 m), and a guard that kept only the last cloud measured its clearance
+    from the panel behind it, 9 cm too far. The output is computed from the kept points and the
+    current robot state.
     """
 
     def __init__(self, vehicle: VehicleParams, period_s: float):
@@ -59,10 +64,13 @@ class ProximityGuard(LeafSystem):
         kept = context.get_discrete_state(self._kept).get_value()
         if not cloud.valid or len(cloud.points_W) == 0 or cloud.timestamp_s == kept[1]:
             return
-        points = np.asarray(cloud.points_W, dtype=float)[:, :2]
-        if len(points) > MAX_POINTS:
-            pick = np.random.default_rng(0).choice(len(points), MAX_POINTS, replace=False)
-            points = points[np.sort(pick)]
+        points = merge_seen_points(
+            self.kept_points(context),
+            np.asarray(cloud.points_W, dtype=float)[:, :2],
+            self._state.Eval(context)[:2],
+            MAX_POINTS,
+            CELL_M,
+        )
         new = np.zeros_like(kept)
         new[0], new[1] = len(points), cloud.timestamp_s
         new[2 : 2 + 2 * len(points)] = points.reshape(-1)
