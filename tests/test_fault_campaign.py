@@ -36,6 +36,7 @@ def test_every_variant_is_a_valid_scenario_and_every_kind_is_in_the_suite():
     assert {v.name for v in VARIANTS if v.expect == "safe_abort"} == {
         "thruster_stuck_on",
         "odometry_loss",
+        "estimate_offset",
     }
 
 

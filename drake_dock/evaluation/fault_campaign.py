@@ -103,6 +103,13 @@ VARIANTS = [
         [_fault("solver_stall", extra_ms=[50.0, 100.0], start_s=FLIGHT_S, duration_s=[1.0, 3.0])],
     ),
     FaultVariant("goicp_flip", [_fault("goicp_flip", start_s=[0.0])]),
+    # The estimate puts the station a metre or more deeper than it is, for good: no attempt can
+    # dock, and only the proximity guard keeps the robot off the station.
+    FaultVariant(
+        "estimate_offset",
+        [_fault("estimate_offset", start_s=[0.0], dx_m=[-1.3, -1.0], dy_m=[-0.05, 0.05])],
+        expect="safe_abort",
+    ),
     FaultVariant(
         "thruster_stuck_off",
         [_fault("thruster_failure", index=-1, mode="stuck_off", start_s=FLIGHT_S)],
