@@ -29,3 +29,6 @@ hardware:
 # what `drake-dock emulate` draws this camera with: GL keeps up with ~20 of the 30 frames per
 # second at 640x480 on a 2-core machine (VTK ~15), the rest are skipped and counted.
 camera: {renderer: gl}
+# The ATMOS robot floats on a level granite table and the station stands on it: GO-ICP searches
+# yaw (and tilts within 3 deg) instead of all of SO(3), as in diagrams/sim.yaml.
+perception: {goicp: {planar_prior: true}}

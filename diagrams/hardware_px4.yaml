@@ -26,3 +26,6 @@ hardware:
     max_camera_age_s: 0.5
     link_timeout_s: 0.5
 camera: {renderer: gl}
+# The ATMOS robot floats on a level granite table and the station stands on it: GO-ICP searches
+# yaw (and tilts within 3 deg) instead of all of SO(3), as in diagrams/sim.yaml.
+perception: {goicp: {planar_prior: true}}

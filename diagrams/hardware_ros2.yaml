@@ -36,3 +36,6 @@ hardware:
 # The camera the frames and CameraInfo must match (size and K; checked at preflight). The
 # renderer is what `drake-dock emulate` draws this camera with.
 camera: {renderer: gl}
+# The ATMOS robot floats on a level granite table and the station stands on it: GO-ICP searches
+# yaw (and tilts within 3 deg) instead of all of SO(3), as in diagrams/sim.yaml.
+perception: {goicp: {planar_prior: true}}
