@@ -272,3 +272,44 @@ def test_the_footprint_circle_skips_no_collision():
     for _, polygon in docking.STATION_FOOTPRINT_S:
         for vx, vy in polygon:
             assert np.hypot(vx - cx, vy - cy) <= docking.FOOTPRINT_CIRCLE_S[2] + 1e-12
+
+
+def test_out_of_reach_skips_nothing_the_judge_would_see():
+    """Two judges on the same random trajectories (from up to 0.8 m out toward the seat, into
+    it, past the frame, away again): one with the out-of-reach shortcut, one that judges every
+    sample. They must agree on every contact, the dwell, the dock and the failure after every
+    sample."""
+    rng = np.random.default_rng(11)
+    skipped = judged = contacts = ends = 0
+    for episode in range(40):
+        quick = DockingJudge(STATION, DockingTolerances(dwell_s=0.3))
+        plain = DockingJudge(STATION, DockingTolerances(dwell_s=0.3))
+        plain._out_of_reach = lambda x6: False
+        # A wandering walk from up to 1.2 m out toward the seat and back, with random aim.
+        gap, lateral, yaw = rng.uniform(0.05, 0.8), rng.uniform(-0.08, 0.08), rng.uniform(-8, 8)
+        closing = rng.uniform(0.005, 0.2)
+        for k in range(400):
+            t = 0.02 * k
+            if k == 200:
+                closing = -closing  # back off again
+            gap -= closing * 0.02
+            lateral += rng.normal(0.0, 0.002)
+            x6 = _state_at(gap, lateral, yaw, closing, 0.0, 0.0)
+            out = quick.update(t, x6, mating_attempt=bool(episode % 2))
+            plain.update(t, x6, mating_attempt=bool(episode % 2))
+            skipped += out is None
+            judged += out is not None
+            assert [(c.start_s, c.end_s, c.accepted, c.why) for c in quick.contacts] == [
+                (c.start_s, c.end_s, c.accepted, c.why) for c in plain.contacts
+            ]
+            assert (quick.mated_since_s, quick.docked_time_s, quick.failure) == (
+                plain.mated_since_s,
+                plain.docked_time_s,
+                plain.failure,
+            )
+            if quick.finished:
+                break
+        contacts += len(plain.contacts)
+        ends += plain.finished
+    # Both paths taken, and contacts, docks or failures among the trajectories.
+    assert skipped > 1000 and judged > 1000 and contacts > 5 and ends > 2

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
@@ -137,12 +136,11 @@ def test_a_station_bump_moves_the_guide_the_probe_meets():
     x, y, yaw = docked_robot_pose_W(station)
     state = np.array([x + 0.02, y, yaw, 0.0, 0.0, 0.0])
     bump = DrawnFault("station_bump", start_s=0.5, end_s=math.inf, offset=(0.03, 0.0, 0.0))
-    contact = DockingContact(BodyIndex(1), station, vehicle, ContactParams(), [bump])
+    contact = DockingContact(station, vehicle, ContactParams(), [bump])
     simulator = _driven(contact, "robot_state", state)
 
     def force():
-        forces = _read(simulator, contact, "spatial_forces")
-        return np.linalg.norm(forces[0].F_Bq_W.translational())
+        return np.linalg.norm(_read(simulator, contact, "planar_wrench_W")[:2])
 
     simulator.AdvanceTo(0.4)
     assert force() == 0.0

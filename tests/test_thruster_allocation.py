@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from pydrake.multibody.tree import BodyIndex
 
 from drake_dock.systems.thruster_allocation import ThrusterAllocation
 from drake_dock.vehicle.dynamics import VehicleParams
@@ -10,13 +9,13 @@ from drake_dock.vehicle.dynamics import VehicleParams
 
 def _evaluate(u, yaw=0.0, params=None):
     params = params or VehicleParams()
-    system = ThrusterAllocation(BodyIndex(3), params)
+    system = ThrusterAllocation(params)
     context = system.CreateDefaultContext()
     system.GetInputPort("thrust_command").FixValue(context, np.asarray(u, dtype=float))
     system.GetInputPort("robot_state").FixValue(context, [0.0, 0.0, yaw, 0.0, 0.0, 0.0])
     wrench = system.GetOutputPort("body_wrench").Eval(context)
-    forces = system.GetOutputPort("spatial_forces").Eval(context)
-    return wrench, forces
+    planar = system.GetOutputPort("planar_wrench_W").Eval(context)
+    return wrench, planar
 
 
 def test_pairs_map_to_force_and_torque_as_in_eq_3_3_and_3_4():
@@ -44,12 +43,12 @@ def test_command_is_saturated_to_unit_box():
 
 def test_world_force_is_body_force_rotated_by_yaw():
     yaw = np.deg2rad(30.0)
-    _, forces = _evaluate([0.5, 0.5, 0.0, 0.0], yaw=yaw)
-    (applied,) = forces
-    f_W = applied.F_Bq_W.translational()
+    wrench_B, planar = _evaluate([0.5, 0.5, 0.2, 0.0], yaw=yaw)
     magnitude = 2 * 0.5 * VehicleParams().max_thrust_n
-    np.testing.assert_allclose(f_W, [magnitude * np.cos(yaw), magnitude * np.sin(yaw), 0.0])
-    assert int(applied.body_index) == 3
+    f_B = np.array([magnitude, wrench_B[1]])
+    R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    np.testing.assert_allclose(planar[:2], R @ f_B)
+    assert planar[2] == wrench_B[2]  # the yaw torque is the same about the map's z
 
 
 @pytest.mark.parametrize("u", [[np.nan, 0, 0, 0], [0.0, np.inf, 0.0, 0.0]])

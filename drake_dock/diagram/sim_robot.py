@@ -6,13 +6,12 @@ import dataclasses
 import numpy as np
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
-    ExternallyAppliedSpatialForceMultiplexer,
     MultibodyPlant,
     MultibodyPlantConfig,
 )
 from pydrake.multibody.tree import PlanarJoint
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.primitives import Adder, ConstantVectorSource
 
 from drake_dock.config.scenario import Scenario
 from drake_dock.sim.camera_faults import episode_camera_faults
@@ -79,7 +78,6 @@ class SimulatedRobot(Diagram):
         contact = builder.AddNamedSystem(
             "docking_contact",
             DockingContact(
-                base.index(),
                 scenario.station_pose.xy_yaw(),
                 scenario.vehicle,
                 ContactParams(magnet=scenario.simulation.magnet_capture),
@@ -91,15 +89,18 @@ class SimulatedRobot(Diagram):
         disturbance = scenario.disturbance
         if any(world.tilt_force_W_n) or disturbance.drag_n_s_m > 0:
             drag = disturbance.drag_n_s_m
-            force = DisturbanceForce(base.index(), world.tilt_force_W_n, drag)
+            force = DisturbanceForce(world.tilt_force_W_n, drag)
             force_sources.append(builder.AddNamedSystem("disturbance", force))
             builder.Connect(state, force_sources[-1].GetInputPort("robot_state"))
-        forces = builder.AddNamedSystem(
-            "applied_forces", ExternallyAppliedSpatialForceMultiplexer(len(force_sources))
-        )
+        # Each is a planar wrench in the map on the base's origin: the PlanarJoint's generalized
+        # force (x, y, yaw), summed in C++ (a vector port per source: spatial-force lists cost
+        # ~40 us per source and evaluation in Python, 1000 evaluations per simulated second).
+        if plant.num_velocities() != 3 or joint.velocity_start() != 0:
+            raise RuntimeError("the plant's only mobility must be the free-flyer's PlanarJoint")
+        forces = builder.AddNamedSystem("applied_forces", Adder(len(force_sources), 3))
         for i, source in enumerate(force_sources):
-            builder.Connect(source.GetOutputPort("spatial_forces"), forces.get_input_port(i))
-        builder.Connect(forces.get_output_port(), plant.get_applied_spatial_force_input_port())
+            builder.Connect(source.GetOutputPort("planar_wrench_W"), forces.get_input_port(i))
+        builder.Connect(forces.get_output_port(), plant.get_applied_generalized_force_input_port())
 
         # What the autonomy knows of the state: the exact plant state, or odometry as an EKF
         # fed by motion capture delivers it.
@@ -178,9 +179,7 @@ def _add_thrusters(builder, scenario: Scenario, world: DrawnWorld, base, state):
     vehicle = dataclasses.replace(
         scenario.vehicle, max_thrust_n=scenario.vehicle.max_thrust_n * world.thrust_scale
     )
-    allocation = builder.AddNamedSystem(
-        "thruster_allocation", ThrusterAllocation(base.index(), vehicle)
-    )
+    allocation = builder.AddNamedSystem("thruster_allocation", ThrusterAllocation(vehicle))
     builder.Connect(state, allocation.GetInputPort("robot_state"))
     actuation = scenario.actuation
     delayed = scenario.compute.onboard_slowdown > 0 or scenario.compute.fixed_ms > 0

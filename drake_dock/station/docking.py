@@ -22,6 +22,7 @@ import numpy as np
 
 from drake_dock.station import geometry as sg
 from drake_dock.station.contact import (
+    FUNNEL_REACH_M,
     probe_tip_offset_m,
     probe_tip_S,
     tip_in_funnel,
@@ -273,6 +274,8 @@ class DockingJudge:
         self.mated_since_s: float | None = None
         self.docked_time_s: float | None = None
         self.failure: str | None = None
+        # Beyond this distance of the station [m] the robot touches nothing (_out_of_reach).
+        self._reach_m: float | None = None
 
     @property
     def station_xy_yaw(self):
@@ -286,6 +289,19 @@ class DockingJudge:
     @property
     def finished(self) -> bool:
         return self.docked_time_s is not None or self.failure is not None
+
+    def _out_of_reach(self, x6) -> bool:
+        """Is the robot's centre further from the station's origin than any contact, seat or
+        collision allows: the probe tip (``probe_tip_offset_m`` from the centre) beyond the
+        funnel's reach and the hull and the tip beyond the footprint's bounding circle?"""
+        reach = self._reach_m
+        if reach is None:
+            vehicle = self._vehicle or _DEFAULT_VEHICLE
+            tip = probe_tip_offset_m(vehicle)
+            cx, cy, radius = FOOTPRINT_CIRCLE_S
+            footprint = math.hypot(cx, cy) + radius + max(vehicle.hull_radius_m, tip)
+            reach = self._reach_m = max(footprint, FUNNEL_REACH_M + tip) + 0.01
+        return math.hypot(x6[0] - self._station[0], x6[1] - self._station[1]) > reach
 
     @property
     def first_contact(self) -> DockingErrors | None:
@@ -307,7 +323,15 @@ class DockingJudge:
             c for c in self.contacts if not c.mating_attempt and c.errors.too_fast(self.tolerances)
         ]
 
-    def update(self, t: float, x6, mating_attempt: bool = True) -> DockingErrors:
+    def update(self, t: float, x6, mating_attempt: bool = True) -> DockingErrors | None:
+        """Judge the sample (time, x6); the docking errors, or None when the robot is too far
+        from the station to touch it and no contact is open (nothing to judge; the update most
+        steps of an episode make)."""
+        if not self.finished and self._out_of_reach(x6):
+            current = self.contacts[-1] if self.contacts else None
+            if current is None or current.end_s is not None:
+                self.mated_since_s = None
+                return None
         errors = docking_errors(x6, self._station, self._vehicle)
         tol = self.tolerances
         if self.finished:
