@@ -1,6 +1,7 @@
 """GICP refinement (2.29)-(2.32), 5.2.2: from 5 cm / 5 deg off to < 5 mm / 0.2 deg on a noise-free
 render; the visible-model culling; fitness; loss detection's motion check."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -194,6 +195,27 @@ def test_tracking_update_from_a_good_estimate(model, view):
     result = refine(cloud.tracking_points_W, model, X_init, GicpConfig(), (X_WO, K), True)
     position, angle = _errors(result.X_SW)
     assert position < 0.005 and angle < 0.2, (position, angle)
+
+
+def test_tracking_updates_stop_their_fine_rounds_at_tracking_max_iterations(model, view):
+    """With a convergence tighter than any update the fine rounds (two: the trimmed one runs
+    again) run to their limit or to small_gicp's own stop: at most 3 each for a tracking update,
+    more for the first refinement and for a tracking update allowed 12."""
+    cloud, X_WO, K = view
+    X_init = np.eye(4)
+    X_init[:3, 3] = [0.003, -0.003, 0.002]
+    config = GicpConfig(
+        max_iterations=12,
+        tracking_max_iterations=3,
+        fine_rotation_epsilon_deg=1e-12,
+        fine_translation_epsilon_m=1e-15,
+        coarse_rounds=0,
+    )
+    tracked = refine(cloud.tracking_points_W, model, X_init, config, (X_WO, K), True)
+    first = refine(cloud.tracking_points_W, model, X_init, config, (X_WO, K), False)
+    longer = dataclasses.replace(config, tracking_max_iterations=12)
+    tracked_longer = refine(cloud.tracking_points_W, model, X_init, longer, (X_WO, K), True)
+    assert tracked.iterations <= 2 * 3 < min(first.iterations, tracked_longer.iterations)
 
 
 def test_nearest_distances_match_scipy(model):

@@ -393,7 +393,9 @@ def refine(
         X_SW = upright_X_SW(X_SW)
     X_SW_start = X_SW.copy()
     coarse_rounds = config.tracking_coarse_rounds if tracking else config.coarse_rounds
-    for index, round_ in enumerate(_rounds(config, view is not None, coarse_rounds)):
+    fine_iterations = config.tracking_max_iterations if tracking else config.max_iterations
+    rounds = _rounds(config, view is not None, coarse_rounds, fine_iterations)
+    for index, round_ in enumerate(rounds):
         target = model
         if view is not None:
             reuse = config.visible_reuse_distance_fraction
@@ -453,19 +455,21 @@ class Round(NamedTuple):
     trim: bool  # without the data's outliers (GicpConfig.outlier_trim_factor)
 
 
-def _rounds(config: GicpConfig, have_view: bool, coarse_rounds: int) -> list[Round]:
+def _rounds(
+    config: GicpConfig, have_view: bool, coarse_rounds: int, fine_iterations: int
+) -> list[Round]:
     """The rounds of :func:`refine`.
 
     With a view: ``coarse_rounds`` GICP rounds (wide correspondence distance, loose
     convergence, subsampled data; each against the model visible from the estimate so far), then
     the fine round (point-to-plane if ``final_point_to_plane``, at the fine distance, tight
-    convergence). With ``outlier_trim_factor`` the fine round runs first on the subsample, then
-    on all data without its outliers. Without a view: one GICP round at the wide distance with
-    tight convergence.
+    convergence, at most ``fine_iterations``). With ``outlier_trim_factor`` the fine round runs
+    first on the subsample, then on all data without its outliers. Without a view: one GICP
+    round at the wide distance with tight convergence.
     """
     wide, fine = config.max_correspondence_distance_m, config.fine_correspondence_distance_m
     tight = (config.fine_rotation_epsilon_deg, config.fine_translation_epsilon_m)
-    tight += (config.max_iterations,)
+    tight += (int(fine_iterations),)
     loose = (config.coarse_rotation_epsilon_deg, config.coarse_translation_epsilon_m)
     loose += (config.coarse_max_iterations,)
     last = "PLANE_ICP" if config.final_point_to_plane else "GICP"
