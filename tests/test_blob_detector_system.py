@@ -198,3 +198,48 @@ def test_timestamp_is_the_image_time_when_connected():
     system.GetInputPort("image_time").FixValue(context, [1.9667])
     run_update(system, context)
     assert outputs(system, context)["timestamp"][0] == 1.9667
+
+
+def test_depth_frames_says_which_frames_give_depths():
+    """With ``depth_frames`` the depth image is read only for the frames it accepts: a depth
+    image 0.5 m off gives its depths on those, the last depths stay on the others."""
+    pose = robot_pose_in_front(1.0)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    system = BlobDetector(K, depth_frames=lambda capture_time_s: capture_time_s < 1.0)
+    context = fixed_context(system, frame, pose)
+    system.GetInputPort("image_time").FixValue(context, [0.5])
+    run_update(system, context)
+    measured = outputs(system, context)["depths"]
+    np.testing.assert_allclose(measured, frame.Z_true, atol=0.01)
+    _, far = images(frame)
+    far.mutable_data[...] += 0.5
+    system.GetInputPort("depth_image").FixValue(context, far)
+    system.GetInputPort("image_time").FixValue(context, [1.5])  # not a depth frame
+    run_update(system, context)
+    np.testing.assert_array_equal(outputs(system, context)["depths"], measured)
+    system.GetInputPort("image_time").FixValue(context, [0.9])  # a depth frame
+    run_update(system, context)
+    np.testing.assert_allclose(outputs(system, context)["depths"], frame.Z_true + 0.5, atol=0.01)
+
+
+@pytest.mark.parametrize(
+    "period, offset, rate, latency",
+    [(0.1, 0.0005, 30.0, 0.06), (1 / 15, 0.034333, 30.0, 0.06), (0.07, 0.013, 30.0, 0.0)],
+)
+def test_frames_read_by_is_the_frames_the_reader_sees(period, offset, rate, latency):
+    """Against the reader's updates walked one by one: at each, the frame shown is the newest
+    whose delivery (capture + latency) came strictly before it."""
+    from drake_dock.systems.blob_detector import frames_read_by
+
+    seen = set()
+    for n in range(200):
+        t = offset + n * period
+        k = int(np.floor((t - latency) * rate - 1e-9))
+        while (k + 1) / rate + latency < t - 1e-12:
+            k += 1
+        seen.add(k)
+    reads = frames_read_by(period, offset, rate, latency)
+    last = int((offset + 199 * period - latency) * rate) - 1
+    expect = {k for k in seen if 0 <= k <= last}
+    assert {k for k in range(last + 1) if reads(k / rate)} == expect
+    assert 0 < len(expect) < last + 1 or period <= 1 / rate

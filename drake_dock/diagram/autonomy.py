@@ -5,11 +5,11 @@ controller, one sub-diagram whose inputs are the robot-side outputs of
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_dock.config.scenario import Scenario, resolved_recovery
-from drake_dock.diagram.perception import add_station_pose_estimator
+from drake_dock.diagram.perception import add_station_pose_estimator, preprocessor_schedule
 from drake_dock.diagram.ports import OPTIONAL_ROBOT_OUTPUTS, ROBOT_OUTPUTS
 from drake_dock.sim.world import episode_world
 from drake_dock.systems.blind_brake import BlindBrake
-from drake_dock.systems.blob_detector import BlobDetector
+from drake_dock.systems.blob_detector import BlobDetector, frames_read_by
 from drake_dock.systems.docking_supervisor import DockingSupervisor
 from drake_dock.systems.hybrid_weight_scheduler import HybridWeightScheduler
 from drake_dock.systems.mpvs_controller import make_controller
@@ -82,9 +82,21 @@ class Autonomy(Diagram):
         )
         # The four blob fiducials in the colour image (thesis 6.2.2), gated by the estimate.
         camera = scenario.camera
+        # In simulation the detector reads the depth of the frames the point-cloud pipeline
+        # draws anyway (every third of its own at 15 Hz; 10 instead of 20 depth frames a second,
+        # ~9 ms each with the stereo model), and keeps each fiducial's depth in between.
+        schedule = None if (oracle_station_pose or realtime) else preprocessor_schedule(scenario)
+        depth_frames = None
+        if schedule is not None:
+            depth_frames = frames_read_by(*schedule, camera.rate_hz, camera.latency_s)
         blobs = builder.AddNamedSystem(
             "blob_detector",
-            BlobDetector(K, scenario.blobs, image_size=(camera.width, camera.height)),
+            BlobDetector(
+                K,
+                scenario.blobs,
+                image_size=(camera.width, camera.height),
+                depth_frames=depth_frames,
+            ),
         )
         builder.Connect(estimate, blobs.GetInputPort("station_pose_estimate"))
         builder.Connect(frame_state, blobs.GetInputPort("robot_state"))

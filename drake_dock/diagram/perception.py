@@ -30,6 +30,15 @@ class StationPoseEstimator:
     initial_pose: OutputPort
 
 
+def preprocessor_schedule(scenario: Scenario) -> tuple[float, float] | None:
+    """(period, offset) [s] of the updates at which the pipelined preprocessor reads the depth
+    image; None when it is not pipelined (it then computes when its cloud is read)."""
+    config = perception_config(scenario)
+    if not config.pipelined:
+        return None
+    return config.tracking_period_s, 0.5 * config.update_offset_s
+
+
 def add_station_pose_estimator(
     builder: DiagramBuilder, scenario: Scenario, *, realtime: bool = False
 ) -> StationPoseEstimator:
@@ -41,15 +50,15 @@ def add_station_pose_estimator(
     camera = scenario.camera
     K = camera.intrinsics()
     # Depth image -> the station's cloud in the map frame (floor and walls removed).
-    if config.pipelined:
+    schedule = preprocessor_schedule(scenario)
+    if schedule is not None:
         preprocessor = PipelinedPointCloudPreprocessor(
             K,
             camera.width,
             camera.height,
             config.preprocess,
             scenario.seed,
-            config.tracking_period_s,
-            0.5 * config.update_offset_s,
+            *schedule,
             realtime=realtime,
         )
     else:

@@ -1,5 +1,7 @@
 """BlobDetector: the four fiducial features s, their depths Z and validity from the RGB-D frame."""
 
+import math
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -54,7 +56,10 @@ class BlobDetector(LeafSystem):
     size (``image_size``, width and height [px]); without it there is no window output.
 
     Depths: the median of valid depth pixels in a small window at each feature; where there is
-    none, the depth predicted from the station pose estimate, else the layout fit's depth.
+    none, the depth predicted from the station pose estimate, else the layout fit's depth. With
+    ``depth_frames`` (a function of the frame's capture time, :func:`frames_read_by`) the depth
+    image is read only for the frames it accepts (in simulation those the point-cloud pipeline
+    draws anyway); in between each feature keeps its last depth.
     Entries of features that are not valid hold the prediction from the pose estimate (or the
     layout fit) when there is one, else their last value: read ``valid`` before using them.
     """
@@ -64,8 +69,10 @@ class BlobDetector(LeafSystem):
         K: np.ndarray,
         config: BlobDetectorConfig | None = None,
         image_size: tuple[int, int] | None = None,
+        depth_frames=None,
     ):
         super().__init__()
+        self._depth_frames = depth_frames
         self._K = np.asarray(K, dtype=float).copy()
         self._config = config or BlobDetectorConfig()
         self._image_shape = None if image_size is None else (int(image_size[1]), int(image_size[0]))
@@ -146,8 +153,13 @@ class BlobDetector(LeafSystem):
             window = blobs.roi_window(hint, self._image_shape, self._config)
         output.SetFromVector(np.zeros(4) if window is None else np.asarray(window, float))
 
+    def _reads_depth(self, context) -> bool:
+        if self._depth_frames is None or not self._image_time.HasValue(context):
+            return True
+        frame_time = float(self._image_time.Eval(context)[0])
+        return frame_time < 0 or bool(self._depth_frames(frame_time))
+
     def _update(self, context, discrete_state):
-        depth_image = self._depth.Eval(context).data
         hint, s_pred, Z_pred = self._search_hint(context)
         old = context.get_discrete_state(self._groups["features_px"]).get_value().reshape(-1, 2)
         old_Z = context.get_discrete_state(self._groups["depths"]).get_value()
@@ -172,7 +184,11 @@ class BlobDetector(LeafSystem):
             fallback_s, fallback_Z = old, old_Z
         s = np.where(valid[:, None], match.s_px, fallback_s)
         s = np.where(np.isfinite(s), s, old)
-        Z = blobs.robust_depths(depth_image[..., 0], s, self._config.depth_window_px)
+        if self._reads_depth(context):
+            depth_image = self._depth.Eval(context).data
+            Z = blobs.robust_depths(depth_image[..., 0], s, self._config.depth_window_px)
+        else:
+            Z = old_Z.copy()
         Z = np.where(valid & np.isfinite(Z), Z, fallback_Z)
         Z = np.where(np.isfinite(Z) & (Z > 0), Z, old_Z)
         g = self._groups
@@ -189,3 +205,21 @@ class BlobDetector(LeafSystem):
         )
         discrete_state.get_mutable_vector(g["timestamp"]).SetFromVector([stamp])
         return EventStatus.Succeeded()
+
+
+def frames_read_by(period_s: float, offset_s: float, rate_hz: float, latency_s: float):
+    """Whether a reader updating every ``period_s`` from ``offset_s`` reads the camera frame taken
+    at a capture time: the frame taken at k / rate_hz is shown from k / rate_hz + latency_s until
+    the next one is (SampledRgbdCamera; the frame delivered at an instant is seen by updates
+    after it), and the reader sees it when one of its updates falls in (shown, next shown].
+    Returns a function of the capture time [s]."""
+    period, offset = float(period_s), float(offset_s)
+    rate, latency = float(rate_hz), float(latency_s)
+
+    def reads(capture_time_s: float) -> bool:
+        k = round(capture_time_s * rate)
+        shown, hidden = k / rate + latency, (k + 1) / rate + latency
+        update = offset + period * math.ceil((shown - offset) / period + 1e-9)
+        return update <= hidden + 1e-9
+
+    return reads
