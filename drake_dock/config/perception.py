@@ -221,8 +221,8 @@ class GicpConfig:
     # the last estimate the fine convergence below is never reached on stereo depth and the
     # rounds run to the limit. 10 instead of 20 (scripts/measure_gicp_tracking.py, three
     # 20-update sequences per range): the same error at 1.2 and 2.1 m at 0.86x the CPU at 2.1 m,
-    # but at 3 m one sequence of three went from 22 to 75 mm (and the same 10 for every round
-    # did not). Left at 20 until far-range tracking is steadier.
+    # but at 3 m one sequence of three went from 22 to 75 mm (with 10 for the first refinement
+    # too it had not: tracking at 3 m is that sensitive). Left at 20 until it is steadier.
     tracking_max_iterations: int = 20
     final_point_to_plane: bool = True
     # Convergence of the coarse and the fine rounds: the update's rotation [deg] and

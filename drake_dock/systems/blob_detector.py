@@ -59,7 +59,8 @@ class BlobDetector(LeafSystem):
     none, the depth predicted from the station pose estimate, else the layout fit's depth. With
     ``depth_frames`` (a function of the frame's capture time, :func:`frames_read_by`) the depth
     image is read only for the frames it accepts (in simulation those the point-cloud pipeline
-    draws anyway); in between each feature keeps its last depth.
+    draws anyway); in between a feature valid at the last update keeps its depth, a new one
+    takes the fallback.
     Entries of features that are not valid hold the prediction from the pose estimate (or the
     layout fit) when there is one, else their last value: read ``valid`` before using them.
     """
@@ -187,8 +188,9 @@ class BlobDetector(LeafSystem):
         if self._reads_depth(context):
             depth_image = self._depth.Eval(context).data
             Z = blobs.robust_depths(depth_image[..., 0], s, self._config.depth_window_px)
-        else:
-            Z = old_Z.copy()
+        else:  # the depths of the last update for the features it had, else the fallback
+            old_valid = context.get_discrete_state(self._groups["features_valid"]).get_value()
+            Z = np.where(old_valid > 0.5, old_Z, np.nan)
         Z = np.where(valid & np.isfinite(Z), Z, fallback_Z)
         Z = np.where(np.isfinite(Z) & (Z > 0), Z, old_Z)
         g = self._groups
