@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -208,18 +207,18 @@ def test_the_force_function_is_the_wrench_without_its_torque():
     )
 
 
-def test_the_system_applies_the_wrench_at_the_body_origin():
+def test_the_system_outputs_the_planar_wrench_about_the_body_origin():
+    """The system's port carries contact_wrench_W: the PlanarJoint's generalized force, the
+    torque about the robot's centre (the body origin)."""
     vehicle, params = VehicleParams(), ContactParams()
-    system = DockingContact(BodyIndex(7), ROTATED, vehicle, params)
+    system = DockingContact(ROTATED, vehicle, params)
     context = system.CreateDefaultContext()
     x6 = _x6(ROTATED, DOCKED_OFFSET_M - 0.003, 0.034, math.radians(2.0))
-    system.get_input_port(0).FixValue(context, x6)
-    (applied,) = system.get_output_port(0).Eval(context)
+    system.GetInputPort("robot_state").FixValue(context, x6)
+    planar = system.GetOutputPort("planar_wrench_W").Eval(context)
     fx, fy, tau = contact_wrench_W(x6, ROTATED, vehicle, params)
-    assert int(applied.body_index) == 7 and abs(tau) > 0
-    np.testing.assert_allclose(applied.F_Bq_W.translational(), [fx, fy, 0.0])
-    np.testing.assert_allclose(applied.F_Bq_W.rotational(), [0.0, 0.0, tau])
-    np.testing.assert_allclose(applied.p_BoBq_B, 0.0)
+    assert abs(tau) > 0 and math.hypot(fx, fy) > 0
+    np.testing.assert_array_equal(planar, [fx, fy, tau])
 
 
 def _fly(v0, push_n, magnet, *, gap0=0.01, duration_s=3.0, dt=5e-4):
