@@ -32,7 +32,6 @@ from drake_dock.evaluation.pose_experiment import (
     pose_errors,
     robot_pose_W,
 )
-from drake_dock.perception.gicp import refine
 from drake_dock.systems.gicp_tracker import blend_poses, smoothing_weight
 
 # (range [m], offset across the axis [m], yaw [deg]) of the robot in the station frame.
@@ -41,25 +40,18 @@ VIEWS = ((1.2, 0.1, 5.0), (2.1, 0.35, 8.0), (3.0, -0.6, -12.0))
 START_OFFSET_M = (0.005, -0.004, 0.0)
 
 
-def track(pipe, clouds, X_WO, X_WS_true, gicp_config, alpha):
+def track(pipe, clouds, X_WS_true, alpha):
     """(filtered errors (position, attitude) after the 5th update, CPU times of the tracking
-    updates) of one sequence."""
+    updates) of one sequence, with ``pipe``'s GICP settings."""
     X_WS = X_WS_true.copy()
     X_WS[:3, 3] += START_OFFSET_M
     errors, cpu = [], []
     for k, cloud in enumerate(clouds):
         start = time.process_time()
-        result = refine(
-            cloud.tracking_points_W,
-            pipe.gicp_model,
-            np.linalg.inv(X_WS),
-            gicp_config,
-            view=(X_WO, pipe.K),
-            tracking=k > 0,
-        )
+        X_new, _ = pipe.refine(cloud, X_WS, tracking=k > 0)
         if k > 0:
             cpu.append(time.process_time() - start)
-        X_WS = blend_poses(X_WS, np.linalg.inv(result.X_SW), 1.0 if k == 0 else alpha)
+        X_WS = blend_poses(X_WS, X_new, 1.0 if k == 0 else alpha)
         if k >= 5:
             errors.append(pose_errors(X_WS, X_WS_true))
     return np.array(errors), np.array(cpu)
@@ -89,6 +81,7 @@ def main(argv=None) -> int:
     alpha = smoothing_weight(
         pipe.config.tracking_period_s, pipe.config.gicp.smoothing_time_constant_s
     )
+    scenario_config = pipe.config
     for distance, lateral, yaw in VIEWS:
         frame = camera.frame(robot_pose_W(scenario, distance, lateral, yaw))
         X_WO = frame.X_WO.GetAsMatrix4()
@@ -98,8 +91,9 @@ def main(argv=None) -> int:
             depths = [camera.noisy_depth(frame, rng) for _ in range(args.updates)]
             sequences.append([pipe.preprocess(depth, X_WO) for depth in depths])
         for name, overrides in variants.items():
-            config = dataclasses.replace(pipe.config.gicp, **overrides)
-            runs = [track(pipe, s, X_WO, X_WS_true, config, alpha) for s in sequences]
+            gicp = dataclasses.replace(scenario_config.gicp, **overrides)
+            pipe.config = dataclasses.replace(scenario_config, gicp=gicp)
+            runs = [track(pipe, s, X_WS_true, alpha) for s in sequences]
             position = " ".join(f"{1e3 * np.median(e[:, 0]):5.1f}" for e, _ in runs)
             attitude = " ".join(f"{np.median(e[:, 1]):4.2f}" for e, _ in runs)
             worst = max(1e3 * e[:, 0].max() for e, _ in runs)

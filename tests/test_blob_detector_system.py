@@ -229,7 +229,7 @@ def test_depth_frames_says_which_frames_give_depths():
 def test_frames_read_by_is_the_frames_the_reader_sees(period, offset, rate, latency):
     """Against the reader's updates walked one by one: at each, the frame shown is the newest
     whose delivery (capture + latency) came strictly before it."""
-    from drake_dock.systems.blob_detector import frames_read_by
+    from drake_dock.systems.rgbd_camera import frames_read_by
 
     seen = set()
     for n in range(200):

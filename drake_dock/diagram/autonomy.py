@@ -9,13 +9,14 @@ from drake_dock.diagram.perception import add_station_pose_estimator, preprocess
 from drake_dock.diagram.ports import OPTIONAL_ROBOT_OUTPUTS, ROBOT_OUTPUTS
 from drake_dock.sim.world import episode_world
 from drake_dock.systems.blind_brake import BlindBrake
-from drake_dock.systems.blob_detector import BlobDetector, frames_read_by
+from drake_dock.systems.blob_detector import BlobDetector
 from drake_dock.systems.docking_supervisor import DockingSupervisor
 from drake_dock.systems.hybrid_weight_scheduler import HybridWeightScheduler
 from drake_dock.systems.mpvs_controller import make_controller
 from drake_dock.systems.oracle_station_pose import OracleStationPose
 from drake_dock.systems.pose_estimate_vector import PoseEstimateVector
 from drake_dock.systems.proximity_guard import ProximityGuard
+from drake_dock.systems.rgbd_camera import frames_read_by
 from drake_dock.systems.state_at_frame_time import StateAtFrameTime
 from drake_dock.systems.thruster_monitor import ThrusterMonitor
 

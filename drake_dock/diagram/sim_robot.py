@@ -74,7 +74,7 @@ class SimulatedRobot(Diagram):
 
         # Forces on the hull: the thrusters (through their valves), the docking interface's
         # contact, and the disturbances the controller does not model.
-        thrust_command = _add_thrusters(builder, scenario, world, base, state)
+        thrust_command = _add_thrusters(builder, scenario, world, state)
         contact = builder.AddNamedSystem(
             "docking_contact",
             DockingContact(
@@ -172,7 +172,7 @@ def _free_flyer_model(world: DrawnWorld):
     return mismatched_free_flyer_sdf(world.mass_scale, world.inertia_scale, world.com_offset_m)
 
 
-def _add_thrusters(builder, scenario: Scenario, world: DrawnWorld, base, state):
+def _add_thrusters(builder, scenario: Scenario, world: DrawnWorld, state):
     """ThrusterAllocation (3.3)-(3.4) with the plant's thrust (F_max times the drawn thrust
     scale), behind the valves (ThrusterActuator) when PWM, per-thruster force scales, a compute
     delay or a thruster failure are on; returns the thrust-command input to export."""

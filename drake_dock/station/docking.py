@@ -274,8 +274,14 @@ class DockingJudge:
         self.mated_since_s: float | None = None
         self.docked_time_s: float | None = None
         self.failure: str | None = None
-        # Beyond this distance of the station [m] the robot touches nothing (_out_of_reach).
-        self._reach_m: float | None = None
+        # Beyond this distance of the station's origin [m] the robot touches nothing: the probe
+        # tip (probe_tip_offset_m from the centre) beyond the funnel's reach, the hull and the
+        # tip beyond the footprint's bounding circle.
+        tip = probe_tip_offset_m(vehicle or _DEFAULT_VEHICLE)
+        hull = (vehicle or _DEFAULT_VEHICLE).hull_radius_m
+        cx, cy, radius = FOOTPRINT_CIRCLE_S
+        footprint = math.hypot(cx, cy) + radius + max(hull, tip)
+        self._reach_m = max(footprint, FUNNEL_REACH_M + tip) + 0.01
 
     @property
     def station_xy_yaw(self):
@@ -292,16 +298,8 @@ class DockingJudge:
 
     def _out_of_reach(self, x6) -> bool:
         """Is the robot's centre further from the station's origin than any contact, seat or
-        collision allows: the probe tip (``probe_tip_offset_m`` from the centre) beyond the
-        funnel's reach and the hull and the tip beyond the footprint's bounding circle?"""
-        reach = self._reach_m
-        if reach is None:
-            vehicle = self._vehicle or _DEFAULT_VEHICLE
-            tip = probe_tip_offset_m(vehicle)
-            cx, cy, radius = FOOTPRINT_CIRCLE_S
-            footprint = math.hypot(cx, cy) + radius + max(vehicle.hull_radius_m, tip)
-            reach = self._reach_m = max(footprint, FUNNEL_REACH_M + tip) + 0.01
-        return math.hypot(x6[0] - self._station[0], x6[1] - self._station[1]) > reach
+        collision allows?"""
+        return math.hypot(x6[0] - self._station[0], x6[1] - self._station[1]) > self._reach_m
 
     @property
     def first_contact(self) -> DockingErrors | None:

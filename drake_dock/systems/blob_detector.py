@@ -1,7 +1,5 @@
 """BlobDetector: the four fiducial features s, their depths Z and validity from the RGB-D frame."""
 
-import math
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -57,7 +55,8 @@ class BlobDetector(LeafSystem):
 
     Depths: the median of valid depth pixels in a small window at each feature; where there is
     none, the depth predicted from the station pose estimate, else the layout fit's depth. With
-    ``depth_frames`` (a function of the frame's capture time, :func:`frames_read_by`) the depth
+    ``depth_frames`` (a function of the frame's capture time,
+    :func:`drake_dock.systems.rgbd_camera.frames_read_by`) the depth
     image is read only for the frames it accepts (in simulation those the point-cloud pipeline
     draws anyway); in between a feature valid at the last update keeps its depth, a new one
     takes the fallback.
@@ -207,21 +206,3 @@ class BlobDetector(LeafSystem):
         )
         discrete_state.get_mutable_vector(g["timestamp"]).SetFromVector([stamp])
         return EventStatus.Succeeded()
-
-
-def frames_read_by(period_s: float, offset_s: float, rate_hz: float, latency_s: float):
-    """Whether a reader updating every ``period_s`` from ``offset_s`` reads the camera frame taken
-    at a capture time: the frame taken at k / rate_hz is shown from k / rate_hz + latency_s until
-    the next one is (SampledRgbdCamera; the frame delivered at an instant is seen by updates
-    after it), and the reader sees it when one of its updates falls in (shown, next shown].
-    Returns a function of the capture time [s]."""
-    period, offset = float(period_s), float(offset_s)
-    rate, latency = float(rate_hz), float(latency_s)
-
-    def reads(capture_time_s: float) -> bool:
-        k = round(capture_time_s * rate)
-        shown, hidden = k / rate + latency, (k + 1) / rate + latency
-        update = offset + period * math.ceil((shown - offset) / period + 1e-9)
-        return update <= hidden + 1e-9
-
-    return reads

@@ -14,7 +14,7 @@ CELL_M = 0.01
 
 
 class ProximityGuard(LeafSystem):
-    """The clearance of the robot from the last valid station cloud and the direction to its
+    """The clearance of the robot from the station clouds seen and the direction to their
     nearest point (:func:`drake_dock.control.proximity.clearance`), for the supervisor's
     braking test near the station (``station_proximity``, ``control.supervisor.proximity_*``).
 

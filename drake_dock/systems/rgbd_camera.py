@@ -268,3 +268,21 @@ class SampledRgbdCamera(LeafSystem):
     def _calc_depth(self, context, output):
         image = self._draw(context, DEPTH_STREAM, self._render_depth)
         output.get_mutable_value().mutable_data[:] = np.inf if image is None else image
+
+
+def frames_read_by(period_s: float, offset_s: float, rate_hz: float, latency_s: float):
+    """Whether a reader updating every ``period_s`` from ``offset_s`` reads the camera frame taken
+    at a capture time: the frame taken at k / rate_hz is shown from k / rate_hz + latency_s until
+    the next one is (SampledRgbdCamera; the frame delivered at an instant is seen by updates
+    after it), and the reader sees it when one of its updates falls in (shown, next shown].
+    Returns a function of the capture time [s]."""
+    period, offset = float(period_s), float(offset_s)
+    rate, latency = float(rate_hz), float(latency_s)
+
+    def reads(capture_time_s: float) -> bool:
+        k = round(capture_time_s * rate)
+        shown, hidden = k / rate + latency, (k + 1) / rate + latency
+        update = offset + period * math.ceil((shown - offset) / period + 1e-9)
+        return update <= hidden + 1e-9
+
+    return reads
