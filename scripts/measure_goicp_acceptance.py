@@ -1,6 +1,7 @@
 """Measure how well the model fits the cloud under GO-ICP registrations that pass verification
 (5.1)-(5.2), right ones and wrong ones, to choose the fit thresholds of ``VerificationConfig``
-(``min_fitness``, ``max_inlier_rmse_m``, ``min_extent_fraction``; README: GO-ICP acceptance).
+(``min_fitness``, ``max_inlier_rmse_m``, ``min_extent_fraction``, ``min_point_fraction``;
+README: GO-ICP acceptance).
 
 Every cloud goes through ``estimate_initial_pose`` as the robot runs it (its attempts, retries
 after flips), with the fit thresholds off: the registration it returns is the one verification
@@ -67,7 +68,7 @@ STATION_FRACTION, STATION_POINT_M = 0.5, 0.03
 LAB_X_MIN_M, LAB_Y_MAX_M = -1.2 + 0.15, 2.5 - 0.15
 CLASSES = ("right", "near", "wrong", "none")
 MEASURES = (("fitness", "fitness [-]", 1.0), ("inlier_rmse_m", "inlier RMSE [mm]", 1e3))
-MEASURES += (("extent_fraction", "extent [-]", 1.0),)
+MEASURES += (("extent_fraction", "extent [-]", 1.0), ("point_fraction", "point fraction [-]", 1.0))
 FIELDS = [
     "source",
     "kind",
@@ -80,6 +81,7 @@ FIELDS = [
     "fitness",
     "inlier_rmse_m",
     "extent_fraction",
+    "point_fraction",
     "inlier_distance_m",
     "attempts",
     "rejected_flips",
@@ -125,9 +127,9 @@ def judge(position_m: float, attitude_deg: float) -> str:
     return "wrong"
 
 
-def register(pipeline: PosePipeline, points_W, X_WO, seed: int) -> dict:
+def register(pipeline: PosePipeline, points_W, X_WO, seed: int, sampling=None) -> dict:
     """``estimate_initial_pose`` with the fit thresholds off (the pipeline's config)."""
-    init = pipeline.initialize(_Cloud(points_W, X_WO), seed=seed)
+    init = pipeline.initialize(_Cloud(points_W, X_WO, sampling), seed=seed)
     row = {
         "points": len(points_W),
         "registered": init.X_WS is not None,
@@ -142,6 +144,7 @@ def register(pipeline: PosePipeline, points_W, X_WO, seed: int) -> dict:
             fitness=init.fit.fitness,
             inlier_rmse_m=init.fit.inlier_rmse_m,
             extent_fraction=init.fit.extent_fraction,
+            point_fraction=init.fit.point_fraction,
             inlier_distance_m=init.fit.inlier_distance_m,
         )
     return row
@@ -153,6 +156,7 @@ class _Cloud:
 
     points_W: np.ndarray
     X_WO: np.ndarray
+    sampling: object = None
 
 
 def generated_rows(pipeline: PosePipeline, seeds: range, other_seeds: range):
@@ -213,7 +217,7 @@ def rendered_rows(scenario, pipeline: PosePipeline, distances, bearings, offsets
                 if not cloud.valid:
                     yield {**row, "points": 0, "registered": False, "note": cloud.reason}
                     continue
-                row.update(register(pipeline, cloud.points_W, X_WO, index))
+                row.update(register(pipeline, cloud.points_W, X_WO, index, cloud.sampling))
                 if row["registered"]:
                     on_station, _ = truth_tree.query(
                         cloud.points_W @ X_SW_true[:3, :3].T + X_SW_true[:3, 3]
@@ -237,9 +241,14 @@ def _value(row: dict, key: str) -> float:
     return float(row[key]) if row.get(key) not in (None, "") else math.nan
 
 
+def failures(row: dict, config: VerificationConfig) -> list[str]:
+    """The fit thresholds a row's measures fail (``pose_verification.fit_failures``)."""
+    fitness, rmse, extent, points = (_value(row, key) for key, _, _ in MEASURES)
+    return fit_failures(fitness, rmse, extent, config, _value(row, "inlier_distance_m"), points)
+
+
 def accepted(row: dict, config: VerificationConfig) -> bool:
-    measures = [_value(row, key) for key, _, _ in MEASURES]
-    return not fit_failures(*measures, config, _value(row, "inlier_distance_m"))
+    return not failures(row, config)
 
 
 def distribution_table(rows: list[dict]) -> list[str]:
@@ -265,20 +274,15 @@ def distribution_table(rows: list[dict]) -> list[str]:
 def confusion_table(rows: list[dict], config: VerificationConfig) -> list[str]:
     """Per class: registrations accepted and rejected by the fit thresholds, and by which."""
     lines = [
-        "| class | registrations | accepted | rejected | fitness | RMSE | extent |",
-        "|---|---|---|---|---|---|---|",
+        "| class | registrations | accepted | rejected | fitness | RMSE | extent | points |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name in CLASSES:
         sub = [r for r in _registered(rows) if r["class"] == name]
-        failing = [
-            fit_failures(
-                *[_value(r, k) for k, _, _ in MEASURES], config, _value(r, "inlier_distance_m")
-            )
-            for r in sub
-        ]
+        failing = [failures(r, config) for r in sub]
         counts = [
             sum(any(f.startswith(word) for f in fails) for fails in failing)
-            for word in ("fitness", "inlier RMSE", "extent")
+            for word in ("fitness", "inlier RMSE", "extent", "point fraction")
         ]
         ok = sum(not fails for fails in failing)
         lines.append(
@@ -315,13 +319,14 @@ def report(rows: list[dict], config: VerificationConfig) -> str:
     thresholds = (
         f"min_fitness {config.min_fitness:g} (inliers within {config.inlier_distance_m:g} m), "
         f"max_inlier_rmse_m {config.max_inlier_rmse_m:g}, "
-        f"min_extent_fraction {config.min_extent_fraction:g}"
+        f"min_extent_fraction {config.min_extent_fraction:g}, "
+        f"min_point_fraction {config.min_point_fraction:g}"
     )
     wrong = [
         f"| {r['kind']} | {r['label']} | {r['class']} | {int(r['points'])} | "
         f"{_value(r, 'position_m'):.3f} | {_value(r, 'attitude_deg'):.1f} | "
         f"{_value(r, 'fitness'):.3f} | {1e3 * _value(r, 'inlier_rmse_m'):.1f} | "
-        f"{_value(r, 'extent_fraction'):.2f} | "
+        f"{_value(r, 'extent_fraction'):.2f} | {_value(r, 'point_fraction'):.2f} | "
         f"{'ACCEPTED' if accepted(r, config) else 'rejected'} |"
         for r in _registered(rows)
         if r["class"] in ("wrong", "none")
@@ -343,8 +348,8 @@ def report(rows: list[dict], config: VerificationConfig) -> str:
         "Wrong registrations and registrations of no station:",
         "",
         "| kind | cloud | class | points | pos. err. [m] | att. err. [deg] | fitness | "
-        "RMSE [mm] | extent | at the thresholds |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "RMSE [mm] | extent | points | at the thresholds |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
         *wrong,
     ]
     return "\n".join(parts) + "\n"
@@ -362,11 +367,13 @@ def plot(path: Path, rows: list[dict], config: VerificationConfig) -> None:
         "fitness": config.min_fitness,
         "inlier_rmse_m": 1e3 * config.max_inlier_rmse_m,
         "extent_fraction": config.min_extent_fraction,
+        "point_fraction": config.min_point_fraction,
     }
     registered = _registered(rows)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
     for ax, (key, label, scale) in zip(axes.ravel(), MEASURES):
         values = [[_value(r, key) * scale for r in registered if r["class"] == c] for c in CLASSES]
+        values = [[x for x in v if math.isfinite(x)] for v in values]
         everything = np.concatenate([v for v in values if v] or [[0.0, 1.0]])
         bins = np.linspace(everything.min(), everything.max(), 30)
         ax.hist(values, bins=bins, stacked=True, color=[colours[c] for c in CLASSES], label=CLASSES)
@@ -374,6 +381,7 @@ def plot(path: Path, rows: list[dict], config: VerificationConfig) -> None:
         ax.set_xlabel(label)
         ax.set_ylabel("registrations")
         ax.set_yscale("log")
+    axes[1, 2].axis("off")
     ax = axes[1, 1]
     for c in CLASSES:
         sub = [r for r in registered if r["class"] == c]
@@ -414,6 +422,7 @@ def main(argv=None) -> int:
         min_fitness=0.0,
         max_inlier_rmse_m=math.inf,
         min_extent_fraction=0.0,
+        min_point_fraction=0.0,
     )
     pipeline = PosePipeline(scenario)
     sources = [generated_rows(pipeline, _range(args.seeds), _range(args.other_seeds))]

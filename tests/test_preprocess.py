@@ -105,6 +105,73 @@ def test_a_large_vertical_plane_is_a_wall_but_a_station_face_is_not():
     assert len(rest) == len(panel)  # the station's panel, a smaller vertical plane, stays
 
 
+def test_a_station_face_found_first_does_not_hide_the_wall_behind_it():
+    """The face has more points than the side wall, so RANSAC finds it first; it is set aside
+    (kept), and the wall is still removed."""
+    rng = np.random.default_rng(2)
+    y, z = np.meshgrid(np.linspace(-0.14, 0.14, 40), np.linspace(0.05, 0.65, 80))
+    face = np.column_stack([np.full(y.size, 0.07), y.ravel(), z.ravel()])
+    x, z = np.meshgrid(np.linspace(-1.0, 1.0, 60), np.linspace(0.05, 1.0, 30))
+    wall = np.column_stack([x.ravel(), np.full(x.size, 2.5), z.ravel()])
+    assert len(face) > len(wall)
+    points = np.vstack([face, wall]) + rng.normal(0, 0.001, (len(face) + len(wall), 3))
+    rest, planes = pp.remove_planes(points, PreprocessConfig(plane_min_points=100))
+    assert [kind for kind, _, _ in planes] == ["wall"]
+    assert abs(planes[0][1][1]) == pytest.approx(1.0, abs=0.01)  # the wall at y = 2.5
+    assert len(rest) == len(face)
+
+
+def test_far_from_the_camera_a_wall_takes_its_noise_with_it():
+    """Beyond the fixed wall clearance, points within wall_clearance_sigmas of the depth noise
+    predicted at their range go with a removed wall: 3.8 m out (sigma 4.6 cm) a point 6 cm off
+    the wall goes, 1.5 m out (sigma 0.7 cm) it stays."""
+    y, z = np.meshgrid(np.linspace(-1.5, 1.5, 60), np.linspace(0.05, 1.5, 30))
+    wall = np.column_stack([np.full(y.size, -1.2), y.ravel(), z.ravel()])
+    off_wall = np.array([[-1.14, 0.0, 0.5], [-1.14, 1.0, 0.5]])  # 6 cm in front of it
+    config = PreprocessConfig(plane_min_points=100, depth_sigma_at_1m_m=0.0032)
+    far_camera, near_camera = np.array([2.6, 0.0, 0.5]), np.array([0.36, 0.0, 0.5])
+    rest, planes = pp.remove_planes(np.vstack([wall, off_wall]), config, camera_W=far_camera)
+    assert [kind for kind, _, _ in planes] == ["wall"] and len(rest) == 0
+    rest, _ = pp.remove_planes(np.vstack([wall, off_wall]), config, camera_W=near_camera)
+    assert len(rest) == 2
+    # Without a camera (or a noise model) the fixed clearance.
+    rest, _ = pp.remove_planes(np.vstack([wall, off_wall]), config)
+    assert len(rest) == 2
+
+
+def test_noise_in_the_plane_of_a_station_face_does_not_make_it_a_wall():
+    """Stereo noise scatters points through the face's plane all over the room: their bounding
+    rectangle spans metres, their connected patch is the face's (the extent test reads the
+    patch)."""
+    rng = np.random.default_rng(3)
+    y, z = np.meshgrid(np.linspace(-0.14, 0.14, 30), np.linspace(0.05, 0.65, 60))
+    face = np.column_stack([np.full(y.size, 0.07), y.ravel(), z.ravel()])
+    scatter = np.column_stack(
+        [np.full(150, 0.07), rng.uniform(-2.0, 2.0, 150), rng.uniform(0.05, 1.2, 150)]
+    )
+    points = np.vstack([face, scatter]) + rng.normal(0, 0.001, (len(face) + len(scatter), 3))
+    normal = np.array([1.0, 0.0, 0.0])
+    assert np.ptp(points[:, 1]) > pp.MIN_WALL_EXTENT_M  # the old rectangle: a wall
+    assert pp._in_plane_extent(points, normal) < pp.MIN_WALL_EXTENT_M
+    rest, planes = pp.remove_planes(points, PreprocessConfig(plane_min_points=100))
+    assert planes == [] and len(rest) == len(points)
+
+
+def test_obstacles_are_every_cluster_above_the_floor_not_only_the_station():
+    station = station_registration_cloud(0.012)[0]
+    station = station[station[:, 0] > 0.0]
+    angle, z = np.meshgrid(np.linspace(0, 2 * np.pi, 30, endpoint=False), np.arange(0, 0.5, 0.01))
+    crate = np.column_stack(  # a post aside: a cluster that is not the station
+        [1.1 + 0.05 * np.cos(angle.ravel()), 1.1 + 0.05 * np.sin(angle.ravel()), z.ravel()]
+    )
+    cloud = pp.preprocess_points(np.vstack([station, crate]), np.array([2.0, 0.0, 0.3]))
+    assert cloud.valid
+    assert np.all(np.linalg.norm(cloud.points_W[:, :2], axis=1) < 0.4)  # the station
+    crate_seen = cloud.obstacle_points_W[cloud.obstacle_points_W[:, 0] > 0.9]
+    assert len(crate_seen) > 0.5 * np.sum(crate[:, 2] >= 0.05)
+    assert cloud.obstacle_points_W[:, 2].min() >= PreprocessConfig().obstacle_min_height_m
+
+
 def test_station_cluster_beats_a_larger_wall_remnant():
     rng = np.random.default_rng(1)
     station = station_registration_cloud(0.012)[0]

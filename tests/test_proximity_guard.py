@@ -108,6 +108,33 @@ def test_the_guard_keeps_what_it_saw_and_measures_from_the_current_pose():
     assert guard.GetOutputPort("proximity").Eval(context)[0] == pytest.approx(0.1)
 
 
+def test_the_guard_keeps_clear_of_obstacles_that_were_not_taken_for_the_station():
+    """Envelope seed 41: the cluster taken for the station was not the station; the real one
+    was among the obstacle points, and the guard measured from the wrong cluster only."""
+    guard = ProximityGuard(VEHICLE, 0.1)
+    context = guard.CreateDefaultContext()
+    x6 = np.array([1.0, 0.0, 0.0, -0.1, 0.0, 0.0])  # probe tip at x = 0.7
+    guard.GetInputPort("robot_state").FixValue(context, x6)
+    wrong = np.column_stack([np.full(11, -2.0), np.linspace(2.0, 2.3, 11), np.full(11, 0.3)])
+    real = np.column_stack([np.full(21, 0.2), np.linspace(-0.3, 0.3, 21), np.full(21, 0.3)])
+    cloud = StationCloud(
+        points_W=wrong, valid=True, timestamp_s=1.0, obstacle_points_W=np.vstack([wrong, real])
+    )
+    guard.GetInputPort("station_cloud").FixValue(context, cloud)
+    simulator = Simulator(guard, context)
+    simulator.AdvanceTo(0.05)
+    distance, nx, ny = guard.GetOutputPort("proximity").Eval(context)
+    assert distance == pytest.approx(0.5) and (nx, ny) == pytest.approx((-1.0, 0.0))
+    # An invalid station cloud (too few station points) still shows its obstacles.
+    guard2 = ProximityGuard(VEHICLE, 0.1)
+    context2 = guard2.CreateDefaultContext()
+    guard2.GetInputPort("robot_state").FixValue(context2, x6)
+    blind = StationCloud(valid=False, timestamp_s=1.0, obstacle_points_W=real)
+    guard2.GetInputPort("station_cloud").FixValue(context2, blind)
+    Simulator(guard2, context2).AdvanceTo(0.05)
+    assert guard2.GetOutputPort("proximity").Eval(context2)[0] == pytest.approx(0.5)
+
+
 def test_merge_seen_points_keeps_one_point_per_cell_the_newest_and_the_nearest():
     rng = np.random.default_rng(3)
     kept, new = rng.uniform(-0.5, 0.5, (300, 2)), rng.uniform(-0.5, 0.5, (200, 2))

@@ -32,8 +32,14 @@ class PreprocessConfig:
     plane_angle_tolerance_deg: float = 10.0
     # Points lower than this above the floor plane are removed with it (floor clutter, noise) [m].
     floor_clearance_m: float = 0.015
-    # Points closer than this to a removed wall go with it (posters, skirting, noise) [m].
+    # Points closer than this to a removed wall go with it (posters, skirting, noise) [m], or
+    # than wall_clearance_sigmas times the depth noise predicted at the point's range (sigma_z =
+    # depth_sigma_at_1m_m r^2; None: the scenario camera's, scenario.perception_config) when that
+    # is more: stereo noise 3.8 m out scatters a wall 5 cm deep, and its remnants beyond 4 cm
+    # formed station-sized clusters that GO-ICP registered (envelope seeds 11, 35, 53).
     wall_clearance_m: float = 0.04
+    wall_clearance_sigmas: float = 2.0
+    depth_sigma_at_1m_m: float | None = None
     # Region of interest in the map frame: points outside the box are cropped [m]. Empty = no crop.
     roi_min_m: list[float] = field(default_factory=lambda: [-50.0, -50.0, -0.05])
     roi_max_m: list[float] = field(default_factory=lambda: [50.0, 50.0, 1.2])
@@ -50,6 +56,9 @@ class PreprocessConfig:
     # of its box) [m]: the 0.65 m frame plus margin; wall remnants are longer.
     station_max_height_m: float = 0.85
     station_max_width_m: float = 0.6
+    # Obstacle points (StationCloud.obstacle_points_W) are at least this high in the map [m]:
+    # what the floor's removal leaves of an uneven floor is no obstacle to a robot gliding on it.
+    obstacle_min_height_m: float = 0.05
     # Fewer points than this after filtering -> the cloud is flagged invalid.
     min_points: int = 60
     # Tracking cloud (second pass at full resolution inside the station's image rectangle,
@@ -169,6 +178,12 @@ class VerificationConfig:
     # the image border, or a panel-sized patch, fits well in wrong poses: measured wrong ones
     # spanned <= 0.35 (a wall patch 0.49), right views of the whole station >= 0.73.
     min_extent_fraction: float = 0.6
+    # Point fraction: the inliers over the points the station would give the preprocessor at the
+    # registered pose (ray-cast at its pixels, ``perception/expected_cloud.py``) [-]; tested
+    # where the cloud's sampling is known (clouds of depth images). Measured on the envelope
+    # world's stereo frames at 1.2-3.5 m: right registrations >= 0.60, near ones (within 5 cm,
+    # 10 deg) >= 0.52, registrations of clouds that are not the station 0.37 and 0.46.
+    min_point_fraction: float = 0.5
 
 
 @dataclass

@@ -485,8 +485,9 @@ def predicted_depth_sigma_at_1m(camera: CameraParams, noise: NoiseConfig) -> flo
 
 
 def perception_config(scenario: Scenario) -> PerceptionConfig:
-    """``scenario.perception`` with what it leaves to the camera filled in: GO-ICP's and GICP's
-    predicted depth noise (``depth_sigma_at_1m_m`` None -> :func:`predicted_depth_sigma_at_1m`)."""
+    """``scenario.perception`` with what it leaves to the camera filled in: GO-ICP's, GICP's and
+    the preprocessor's predicted depth noise (``depth_sigma_at_1m_m`` None ->
+    :func:`predicted_depth_sigma_at_1m`)."""
     config = scenario.perception
     sigma = predicted_depth_sigma_at_1m(scenario.camera, scenario.noise)
     if config.goicp.depth_sigma_at_1m_m is None:
@@ -495,4 +496,7 @@ def perception_config(scenario: Scenario) -> PerceptionConfig:
     if config.gicp.depth_sigma_at_1m_m is None:
         gicp = dataclasses.replace(config.gicp, depth_sigma_at_1m_m=sigma)
         config = dataclasses.replace(config, gicp=gicp)
+    if config.preprocess.depth_sigma_at_1m_m is None:
+        preprocess = dataclasses.replace(config.preprocess, depth_sigma_at_1m_m=sigma)
+        config = dataclasses.replace(config, preprocess=preprocess)
     return config

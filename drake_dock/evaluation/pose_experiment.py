@@ -118,7 +118,13 @@ class PosePipeline:
 
         goicp = dataclasses.replace(self.config.goicp, seed=self.config.goicp.seed + seed)
         return estimate_initial_pose(
-            cloud.points_W, cloud.X_WO, self.model, goicp, self.config.verification, self.dt
+            cloud.points_W,
+            cloud.X_WO,
+            self.model,
+            goicp,
+            self.config.verification,
+            self.dt,
+            getattr(cloud, "sampling", None),
         )
 
     def refine(self, cloud, X_WS, tracking=False):

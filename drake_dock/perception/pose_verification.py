@@ -15,8 +15,10 @@ axes are compared in the map frame here, which is the same angle.
 A registration that passes must also fit (:func:`check_fit`): GO-ICP returns its best pose for
 any cloud, also for one that is not the station (a wall remnant, clutter, a sliver of the
 station at the image border while the robot searches), and verification only looks at the
-rotation. The model must explain the cloud (fitness, inlier RMSE) and the cloud must span
-enough of the model as the camera sees it (extent): a sliver fits well in many wrong poses.
+rotation. The model must explain the cloud (fitness, inlier RMSE), the cloud must span
+enough of the model as the camera sees it (extent): a sliver fits well in many wrong poses, and
+hold enough of the points the station would give there (point fraction): a sparse cluster of
+stereo noise fits and spans a far station.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ from scipy.spatial import cKDTree
 
 from drake_dock.config.perception import GicpConfig, GoIcpConfig, VerificationConfig
 from drake_dock.perception import goicp
+from drake_dock.perception.expected_cloud import expected_station_cloud
+from drake_dock.perception.preprocess import CloudSampling
 
 
 @dataclass
@@ -78,6 +82,9 @@ class FitCheck:
     reason: str = ""
     # The inlier distance used: inlier_distance_m, or more for a noisy cloud [m].
     inlier_distance_m: float = math.nan
+    # Inliers over the points the station gives the preprocessor at the registered pose
+    # (``expected_cloud``) [-]; NaN when the cloud's sampling is not known.
+    point_fraction: float = math.nan
 
 
 def check_fit(
@@ -87,6 +94,7 @@ def check_fit(
     model_tree: cKDTree,
     config: VerificationConfig | None = None,
     noise_sigma_m: float = 0.0,
+    expected_points: int | None = None,
 ) -> FitCheck:
     """Does the model (``model_tree`` of its points in S) at X_WS fit the cloud ``points_W``?
 
@@ -98,6 +106,9 @@ def check_fit(
     the map's z and along the horizontal direction across the line of sight from the camera to
     the cloud's centroid, each over the span of the whole registered model along the same
     direction (its silhouette's extent seen from there); the lesser of the two ratios.
+
+    Point fraction (with ``expected_points``, the size of the cloud the station gives at X_WS:
+    ``expected_cloud.expected_station_cloud``): the inliers over that count.
     """
     config = config or VerificationConfig()
     points_W = np.asarray(points_W, dtype=float).reshape(-1, 3)
@@ -116,8 +127,13 @@ def check_fit(
     model_span = np.ptp(model_W @ axes, axis=0)
     data_span = np.ptp(points_W[inliers] @ axes, axis=0) if inliers.any() else np.zeros(2)
     extent = float(np.min(data_span / np.maximum(model_span, 1e-12)))
-    reasons = fit_failures(fitness, rmse, extent, config, inlier_distance)
-    return FitCheck(not reasons, fitness, rmse, extent, ", ".join(reasons), inlier_distance)
+    point_fraction = math.nan
+    if expected_points is not None:
+        point_fraction = float(inliers.sum()) / max(int(expected_points), 1)
+    reasons = fit_failures(fitness, rmse, extent, config, inlier_distance, point_fraction)
+    return FitCheck(
+        not reasons, fitness, rmse, extent, ", ".join(reasons), inlier_distance, point_fraction
+    )
 
 
 def inlier_distance_for(config: VerificationConfig | GicpConfig, noise_sigma_m: float) -> float:
@@ -133,9 +149,11 @@ def fit_failures(
     extent_fraction: float,
     config: VerificationConfig,
     inlier_distance_m: float | None = None,
+    point_fraction: float = math.nan,
 ) -> list[str]:
     """The thresholds of ``config`` these fit measures fail, each with its values. The RMSE
-    bound is max_inlier_rmse_m scaled by the inlier distance used over inlier_distance_m."""
+    bound is max_inlier_rmse_m scaled by the inlier distance used over inlier_distance_m; the
+    point fraction is tested only when known (not NaN)."""
     reasons = []
     if fitness < config.min_fitness:
         reasons.append(f"fitness {fitness:.2f} < min_fitness {config.min_fitness:.2f}")
@@ -149,6 +167,11 @@ def fit_failures(
     if extent_fraction < config.min_extent_fraction:
         reasons.append(
             f"extent {extent_fraction:.2f} < min_extent_fraction {config.min_extent_fraction:.2f}"
+        )
+    if point_fraction < config.min_point_fraction:  # False for NaN
+        reasons.append(
+            f"point fraction {point_fraction:.2f} < min_point_fraction "
+            f"{config.min_point_fraction:.2f}"
         )
     return reasons
 
@@ -205,6 +228,7 @@ def estimate_initial_pose(
     goicp_config=None,
     verification_config: VerificationConfig | None = None,
     distance_transform=None,
+    sampling: CloudSampling | None = None,
 ) -> InitializationResult:
     """GO-ICP (Algorithm 1) on the station cloud, verified by (5.1)-(5.2) and
     :func:`check_fit`, with retries.
@@ -216,6 +240,9 @@ def estimate_initial_pose(
     solution that does not fit is counted as a rejected fit and run again on a fresh subsample
     in the same domain. A search that stopped before it closed its gap (its node budget or a
     time limit) is not a solution: it is run again the same way, on a fresh subsample.
+
+    ``sampling`` (how the preprocessor made the cloud from its image): the fit check also
+    compares the cloud's size with the station's at the registered pose (point fraction).
     """
 
     goicp_config = goicp_config or GoIcpConfig()
@@ -262,7 +289,12 @@ def estimate_initial_pose(
                 points_W.mean(axis=0), X_WO[:3, 3], verification_config, tilt
             )
             continue
-        fit = check_fit(points_W, X_WS, X_WO[:3, 3], model_tree, verification_config, noise)
+        expected = None
+        if sampling is not None:
+            expected = len(expected_station_cloud(X_WS, X_WO, sampling))
+        fit = check_fit(
+            points_W, X_WS, X_WO[:3, 3], model_tree, verification_config, noise, expected
+        )
         if fit.valid:
             return InitializationResult(
                 X_WS, result, attempt + 1, flips, fits, runtime, check, fit, "", estimated

@@ -11,8 +11,8 @@ Pipeline (each step a plain function; :func:`preprocess_depth` runs them all):
    large -- the floor anywhere, a wall only if its inliers span more than any side of the station,
    so the station's own faces (vertical planes too) survive; planes of other orientations stop
    the search. Points just above a removed floor go with it;
-5. statistical outlier removal, then the largest Euclidean cluster of station size (the station)
-   and the clusters next to it;
+5. statistical outlier removal (what is left is every obstacle the camera saw), then the largest
+   Euclidean cluster of station size (the station) and the clusters next to it;
 6. a second, full-resolution pass for tracking: only the pixels inside the image rectangle onto
    which the station cloud projects are back-projected (every pixel), cropped to the station's
    box and kept near its points, and down-sampled with a finer voxel (GICP's accuracy needs it;
@@ -28,12 +28,26 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from drake_dock.config.perception import PreprocessConfig
 
 # A wall candidate must span more than this in its plane [m] (the station's largest side is
 # 0.65 m), so that the station's own vertical faces are never removed as walls.
 MIN_WALL_EXTENT_M = 0.9
+# Grid cell of the in-plane patches whose extent that is [m]: the DBSCAN neighbourhood.
+WALL_CELL_M = 0.05
+
+
+@dataclass(frozen=True)
+class CloudSampling:
+    """How the preprocessor sampled a cloud: the camera's intrinsics and image size, and its
+    own settings (pixel stride, depth range, ROI, voxel leaf, floor clearance)."""
+
+    K: np.ndarray
+    width: int
+    height: int
+    preprocess: PreprocessConfig
 
 
 @dataclass
@@ -57,6 +71,12 @@ class StationCloud:
     tracking_points_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # Pose of the camera (optical frame) in W, 4x4.
     X_WO: np.ndarray = field(default_factory=lambda: np.eye(4))
+    # Everything above the floor that is not a wall, the station's cluster or not: the points
+    # left after plane and outlier removal at least obstacle_min_height_m high (W) [m]. The
+    # proximity guard keeps clear of all of them, not only of what was taken for the station.
+    obstacle_points_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # How the cloud was sampled from its image (None for a cloud not made from one).
+    sampling: CloudSampling | None = None
 
     @property
     def points(self) -> np.ndarray:
@@ -147,15 +167,30 @@ def classify_plane(normal: np.ndarray, tolerance_deg: float) -> str:
     return "other"
 
 
-def _in_plane_extent(points: np.ndarray, normal: np.ndarray) -> float:
-    """Largest side of the inliers' bounding rectangle within their plane [m]."""
+def _in_plane_extent(points: np.ndarray, normal: np.ndarray, cell_m: float = WALL_CELL_M) -> float:
+    """Largest side of the bounding rectangle, within their plane, of the largest connected
+    patch of the inliers [m]: ``cell_m`` grid cells they occupy, 8-connected. Stereo noise
+    scatters points along the lines of sight, and a plane through the station's face collects
+    some from all over the room: their rectangle spanned more than a wall (envelope world at
+    1.2 m, the face removed as a wall and the cloud left with the guide only), their patch does
+    not."""
+    if len(points) == 0:
+        return 0.0
     n = normal / np.linalg.norm(normal)
     helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     e1 = np.cross(n, helper)
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
-    a, b = points @ e1, points @ e2
-    return float(max(np.ptp(a), np.ptp(b))) if len(points) else 0.0
+    ab = np.column_stack([points @ e1, points @ e2])
+    cells = np.floor((ab - ab.min(axis=0)) / cell_m).astype(np.int64)
+    grid = np.zeros(cells.max(axis=0) + 1, dtype=bool)
+    grid[cells[:, 0], cells[:, 1]] = True
+    labels, count = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
+    if count == 0:
+        return 0.0
+    sizes = np.bincount(labels.ravel())[1:]
+    biggest = np.argwhere(labels == 1 + int(np.argmax(sizes)))
+    return float(cell_m * (np.ptp(biggest, axis=0).max() + 1))
 
 
 def _fit_plane_ransac(
@@ -187,15 +222,25 @@ def _refine_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return normal, float(-normal @ centre)
 
 
-def remove_planes(points: np.ndarray, config: PreprocessConfig, seed: int = 0):
+def remove_planes(
+    points: np.ndarray, config: PreprocessConfig, seed: int = 0, camera_W: np.ndarray | None = None
+):
     """RANSAC plane removal with the orientation constraint (2.19)-(2.22); returns
     (remaining points, [(kind, normal, d), ...]). Hypotheses are scored on a sample of at most
-    600 points, inliers then taken from all of them and the plane refined by least squares."""
+    600 points, inliers then taken from all of them and the plane refined by least squares.
+
+    A plane that is not removed (another orientation, or a wall-like plane too small for a wall:
+    a station face) keeps its points but is set aside, out of the search for the next plane, so
+    the walls behind it are still found: the search stopped at the first such plane before, and
+    a side wall in view stayed in the cloud when the station's face came first. At most
+    ``max_planes`` planes are removed, in at most twice as many searches. ``camera_W``: the
+    camera's position, for the wall clearance that grows with the depth noise at a point's
+    range (:func:`_clear_of_plane`)."""
     rng = np.random.default_rng(seed)
     removed = []
-    rest = points
-    for _ in range(config.max_planes):
-        if len(rest) < max(config.plane_min_points, 3):
+    rest, kept_aside = points, points[:0]
+    for _ in range(2 * config.max_planes):
+        if len(removed) >= config.max_planes or len(rest) < max(config.plane_min_points, 3):
             break
         normal, d = _fit_plane_ransac(
             rest, config.plane_distance_m, config.plane_ransac_iterations, rng
@@ -206,33 +251,56 @@ def remove_planes(points: np.ndarray, config: PreprocessConfig, seed: int = 0):
         normal, d = _refine_plane(rest[inliers])
         inliers = np.abs(rest @ normal + d) < config.plane_distance_m
         kind = classify_plane(normal, config.plane_angle_tolerance_deg)
-        if kind == "other":
-            break
-        if kind == "wall" and _in_plane_extent(rest[inliers], normal) < MIN_WALL_EXTENT_M:
-            break  # a station face, not a wall: stop removing
-        mask = ~inliers
-        if kind == "floor":
-            if normal[2] < 0:
-                normal, d = -normal, -d
-            # Everything within the clearance above the floor plane (or below it) goes too.
-            mask &= rest @ normal + d > config.floor_clearance_m
-        else:
-            # And everything within the clearance of a wall: posters, skirting, noise.
-            mask &= np.abs(rest @ normal + d) > config.wall_clearance_m
-        rest = rest[mask]
+        if kind == "other" or (
+            kind == "wall" and _in_plane_extent(rest[inliers], normal) < MIN_WALL_EXTENT_M
+        ):
+            kept_aside = np.concatenate([kept_aside, rest[inliers]])
+            rest = rest[~inliers]
+            continue
+        if kind == "floor" and normal[2] < 0:
+            normal, d = -normal, -d
+        rest = rest[~inliers & _clear_of_plane(rest, normal, d, kind, config, camera_W)]
+        kept_aside = kept_aside[_clear_of_plane(kept_aside, normal, d, kind, config, camera_W)]
         removed.append((kind, normal, d))
-    return rest, removed
+    return np.concatenate([rest, kept_aside]), removed
 
 
-def remove_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
-    """Statistical outlier removal, then the station's cluster (:func:`station_cluster`)."""
+def _clear_of_plane(
+    points, normal, d, kind: str, config: PreprocessConfig, camera_W=None
+) -> np.ndarray:
+    """Points that stay after a plane's removal: those more than the floor clearance above a
+    floor (or below it go too), more than the wall clearance from a wall (posters, skirting,
+    noise): ``wall_clearance_m``, or ``wall_clearance_sigmas`` times the depth noise predicted
+    at the point's range from ``camera_W`` when that is more."""
+    signed = points @ normal + d
+    if kind == "floor":
+        return signed > config.floor_clearance_m
+    clearance = config.wall_clearance_m
+    sigma_1m = config.depth_sigma_at_1m_m or 0.0
+    if camera_W is not None and sigma_1m > 0 and config.wall_clearance_sigmas > 0:
+        range2 = np.sum((points - np.asarray(camera_W, dtype=float)) ** 2, axis=1)
+        clearance = np.maximum(clearance, config.wall_clearance_sigmas * sigma_1m * range2)
+    return np.abs(signed) > clearance
+
+
+def remove_statistical_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
+    """Open3D's statistical outlier removal (``outlier_neighbours``, ``outlier_std_ratio``)."""
     if len(points) < max(config.outlier_neighbours + 1, 3):
         return points
     cloud = _o3d_cloud(points)
     _, keep = cloud.remove_statistical_outlier(
         nb_neighbors=config.outlier_neighbours, std_ratio=config.outlier_std_ratio
     )
-    points = points[np.asarray(keep, dtype=np.int64)]
+    return points[np.asarray(keep, dtype=np.int64)]
+
+
+def remove_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
+    """Statistical outlier removal, then the station's cluster (:func:`station_cluster`)."""
+    return select_station(remove_statistical_outliers(points, config), config)
+
+
+def select_station(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
+    """The station's cluster (:func:`station_cluster`; all points when clustering is off)."""
     if config.cluster_eps_m > 0 and len(points) >= 3:
         points = station_cluster(points, config)
     return points
@@ -287,8 +355,10 @@ def preprocess_points(
     pts = crop_roi(points_W, config, camera_position_W)
     pts = voxel_downsample(pts, config.voxel_size_m)
     out.voxel_points = len(pts)
-    pts, out.planes = remove_planes(pts, config, seed)
-    pts = remove_outliers(pts, config)
+    pts, out.planes = remove_planes(pts, config, seed, camera_position_W)
+    pts = remove_statistical_outliers(pts, config)
+    out.obstacle_points_W = pts[pts[:, 2] >= config.obstacle_min_height_m]
+    pts = select_station(pts, config)
     if len(pts) < config.min_points:
         out.reason = f"only {len(pts)} points left (< {config.min_points})"
         return out
@@ -398,6 +468,9 @@ def preprocess_depth(
         transform_points(X_WO, points_O), X_WO[:3, 3], config, timestamp_s, seed
     )
     cloud.X_WO = X_WO
+    shape = np.shape(depth)
+    if len(shape) >= 2:
+        cloud.sampling = CloudSampling(K, int(shape[1]), int(shape[0]), config)
     if cloud.valid:
         if config.tracking_voxel_size_m > 0:
             cloud.tracking_points_W = tracking_cloud(depth, K, X_WO, cloud.points_W, config)

@@ -166,7 +166,7 @@ class GoIcpInitializer(LeafSystem):
             state.get_mutable_abstract_state(self._state).set_value(estimate)
             return
         if self._worker is not None:
-            self._worker.submit(cloud.points_W, cloud.X_WO)
+            self._worker.submit(cloud.points_W, cloud.X_WO, cloud.sampling)
             self._pending = cloud
             return
         result = estimate_initial_pose(
@@ -176,6 +176,7 @@ class GoIcpInitializer(LeafSystem):
             self._config.goicp,
             self._config.verification,
             distance_transform=self._dt,
+            sampling=cloud.sampling,
         )
         result = self._fault_flip(context, state, result)
         estimate = self._estimate(current, cloud, result)
@@ -246,7 +247,9 @@ def _check(config: PerceptionConfig) -> None:
 _worker_distance_transforms: dict = {}
 
 
-def initial_pose_of_cloud(model_points_S, goicp_config, verification_config, points_W, X_WO):
+def initial_pose_of_cloud(
+    model_points_S, goicp_config, verification_config, points_W, X_WO, sampling=None
+):
     """:func:`estimate_initial_pose` in a worker process, with the model's distance transform
     built (or read from the disk cache) once per worker."""
     key = (id(model_points_S), goicp_config.dt_grid_size, goicp_config.dt_extent_factor)
@@ -262,4 +265,5 @@ def initial_pose_of_cloud(model_points_S, goicp_config, verification_config, poi
         goicp_config,
         verification_config,
         distance_transform=_worker_distance_transforms[key],
+        sampling=sampling,
     )

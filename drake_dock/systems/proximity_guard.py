@@ -1,4 +1,5 @@
-"""ProximityGuard: how near the robot is to what the depth camera last saw of the station."""
+"""ProximityGuard: how near the robot is to what the depth camera saw: the station and every
+other obstacle left after the floor and walls are removed."""
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -28,7 +29,9 @@ class ProximityGuard(LeafSystem):
         - proximity (3: clearance [m] (inf: no cloud yet), unit vector x, y toward the
           nearest point)
 
-    Every ``period_s`` the planar points of a new valid cloud join the kept ones
+    Every ``period_s`` the planar points of a new cloud (:func:`seen_points_xy`: the station's
+    and the other obstacles': a wrong estimate can also mean a wrong cluster was taken for the
+    station, envelope seed 41) join the kept ones
     (:func:`~drake_dock.control.proximity.merge_seen_points`: one per CELL_M cell, the newest,
     at most MAX_POINTS nearest the robot). The station does not move in the map, so the points
     stay where they were seen while the robot turns away from them or comes too close for the
@@ -62,11 +65,12 @@ class ProximityGuard(LeafSystem):
             return
         cloud = self._cloud.Eval(context)
         kept = context.get_discrete_state(self._kept).get_value()
-        if not cloud.valid or len(cloud.points_W) == 0 or cloud.timestamp_s == kept[1]:
+        seen = seen_points_xy(cloud)
+        if len(seen) == 0 or cloud.timestamp_s == kept[1]:
             return
         points = merge_seen_points(
             self.kept_points(context),
-            np.asarray(cloud.points_W, dtype=float)[:, :2],
+            seen,
             self._state.Eval(context)[:2],
             MAX_POINTS,
             CELL_M,
@@ -86,3 +90,12 @@ class ProximityGuard(LeafSystem):
             self.kept_points(context), self._state.Eval(context), self._vehicle
         )
         output.SetFromVector([distance, direction[0], direction[1]])
+
+
+def seen_points_xy(cloud: StationCloud) -> np.ndarray:
+    """(N, 2) planar points of a cloud the guard keeps clear of: the station's (when the cloud
+    is valid) and every other obstacle the preprocessing left (``obstacle_points_W``)."""
+    parts = [np.asarray(cloud.obstacle_points_W, dtype=float).reshape(-1, 3)[:, :2]]
+    if cloud.valid:
+        parts.append(np.asarray(cloud.points_W, dtype=float).reshape(-1, 3)[:, :2])
+    return np.concatenate(parts)
