@@ -262,6 +262,7 @@ def distribution_table(rows: list[dict]) -> list[str]:
         cells = []
         for key, _, scale in MEASURES:
             values = np.array([_value(r, key) * scale for r in sub])
+            values = values[np.isfinite(values)]  # no point fraction without an image
             if len(values) == 0:
                 cells.append("-")
                 continue
