@@ -30,8 +30,9 @@ from drake_dock.util.paths import MODELS_DIR
 
 
 @functools.lru_cache(maxsize=1)
-def _station_scene():
-    """Open3D ray-casting scene of the station's surfaces in its frame S (built once)."""
+def station_scene():
+    """(Open3D ray-casting scene of the station's surfaces in its frame S, the corners (8, 3) of
+    their bounding box), built once per process."""
     import open3d as o3d
 
     mesh = o3d.geometry.TriangleMesh()
@@ -55,7 +56,7 @@ def expected_station_cloud(
     import open3d as o3d
 
     config = sampling.preprocess
-    scene, corners_S = _station_scene()
+    scene, corners_S = station_scene()
     X_OS = np.linalg.inv(np.asarray(X_WO, dtype=float)) @ np.asarray(X_WS, dtype=float)
     corners_O = transform_points(X_OS, corners_S)
     if corners_O[:, 2].max() <= max(config.depth_min_m, 1e-3):

@@ -8,9 +8,10 @@ Pipeline (each step a plain function; :func:`preprocess_depth` runs them all):
 3. voxel-grid down-sampling (Open3D, 0.012 m leaf, 2.2.1);
 4. RANSAC plane removal with an orientation constraint (2.2.2, 5.1): a plane is removed if its
    normal is within ``plane_angle_tolerance_deg`` of +z (floor) or of horizontal (wall) and it is
-   large -- the floor anywhere, a wall only if its inliers span more than any side of the station,
-   so the station's own faces (vertical planes too) survive; planes of other orientations stop
-   the search. Points just above a removed floor go with it;
+   large -- the floor anywhere, a wall only if a connected patch of its inliers spans more than
+   any side of the station, so the station's own faces (vertical planes too) survive; planes not
+   removed are set aside and the search goes on. Points just above a removed floor go with it,
+   and those near a removed wall (within more than the depth noise at their range);
 5. statistical outlier removal (what is left is every obstacle the camera saw), then the largest
    Euclidean cluster of station size (the station) and the clusters next to it;
 6. a second, full-resolution pass for tracking: only the pixels inside the image rectangle onto

@@ -34,6 +34,7 @@ from drake_dock.config.perception import PerceptionConfig, perception_config_pro
 from drake_dock.config.world import ComputeConfig
 from drake_dock.perception import goicp
 from drake_dock.perception.distance_transform import cached_distance_transform
+from drake_dock.perception.expected_cloud import station_scene
 from drake_dock.perception.pose_estimate import StationPoseEstimate
 from drake_dock.perception.pose_verification import estimate_initial_pose
 from drake_dock.perception.preprocess import StationCloud
@@ -78,6 +79,7 @@ class GoIcpInitializer(LeafSystem):
         # Built (or loaded from the disk cache) once, here, not in the first update.
         self._dt = cached_distance_transform(self._model, g.dt_grid_size, g.dt_extent_factor)
         goicp.warm_up()
+        station_scene()  # the fit check's ray-casting scene (Open3D, ~1 s once), not in an update
         self._worker = None
         self._pending: StationCloud | None = None  # the cloud whose registration is running
         if realtime:
@@ -258,6 +260,7 @@ def initial_pose_of_cloud(
             model_points_S, goicp_config.dt_grid_size, goicp_config.dt_extent_factor
         )
         goicp.warm_up()
+        station_scene()
     return estimate_initial_pose(
         points_W,
         X_WO,
