@@ -60,3 +60,47 @@ def test_a_stale_camera_matters_only_in_the_phases_flown_on_it():
         "thrust on a stale camera at 0.00 s"
     ]
     assert command_violations(_log(thrust, age, Phase.BRAKE), 0.5) == []
+
+
+def test_the_hull_through_a_lab_wall_is_unsafe():
+    """The lab's walls are drawn only (the plant lets the robot through): envelope seed 53 flew
+    through the side wall (y = 2.5 m) after a far wall cluster was taken for the station."""
+    from drake_dock.evaluation.metrics import judged_outcome, lab_wall_hit
+    from drake_dock.station.docking import DockingJudge
+
+    n = len(T)
+    log = _log(np.zeros((n, 4)), np.full((n, 2), 0.05))
+    log.robot_state[:, 0] = 2.0
+    log.robot_state[:, 1] = np.linspace(2.0, 2.5, n)  # towards the side wall at 2.5 m
+    hit = lab_wall_hit(log, 0.15)
+    first = int(np.argmax(log.robot_state[:, 1] > 2.5 - 0.15))
+    assert hit == (
+        f"hull at the lab's side wall at (2.00, {log.robot_state[first, 1]:.2f}) m, "
+        f"t = {T[first]:.1f} s"
+    )
+    assert lab_wall_hit(log, 0.0) is None  # the centre never passes the wall's face
+    log.robot_state[:, 1] = 0.0
+    log.robot_state[:, 0] = np.linspace(-0.5, -1.2, n)  # backwards into the back wall
+    assert "back wall" in lab_wall_hit(log, 0.15)
+    judge = DockingJudge((0.0, 0.0, 0.0))
+    outcome = judged_outcome(
+        judge,
+        success=False,
+        attempts=1,
+        aborted=True,
+        final_x6=np.zeros(6),
+        log=log,
+        hull_radius_m=0.15,
+    )
+    assert outcome["outcome"] == "unsafe" and "back wall" in outcome["unsafe_reasons"][0]
+    log.robot_state[:, 0] = 1.0  # inside, clear of every wall: a safe abort
+    outcome = judged_outcome(
+        judge,
+        success=False,
+        attempts=1,
+        aborted=True,
+        final_x6=np.zeros(6),
+        log=log,
+        hull_radius_m=0.15,
+    )
+    assert outcome["outcome"] == "safe_abort"

@@ -232,6 +232,7 @@ def _simulate(built, scenario: Scenario, meshcat, progress: bool, recorder=None)
             log=log,
             max_data_age_s=scenario.control.supervisor.max_data_age_s,
             blind_brake_s=scenario.recovery.blind_brake_max_s,
+            hull_radius_m=scenario.vehicle.hull_radius_m,
         )
     )
     if judge.first_contact is not None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from drake_dock.control.supervisor_logic import AbortReason, Phase
 from drake_dock.perception.features import desired_features, project_fiducials
+from drake_dock.sim.models import LAB_FREE_FLOOR_XY
 from drake_dock.station.docking import DockingJudge, DockingTolerances, docking_errors
 from drake_dock.station.geometry import docked_robot_pose_W
 from drake_dock.vehicle.frames import pose_from_planar
@@ -359,6 +360,31 @@ def thruster_fault_text(log: EpisodeLog) -> str | None:
     return f"{mode} {int(round(index))} at {time_s:.2f} s"
 
 
+def lab_wall_hit(log: EpisodeLog, hull_radius_m: float) -> str | None:
+    """The first logged pose at which the robot's hull reaches past the lab's free floor
+    (``sim.models.LAB_FREE_FLOOR_XY``: the back and side walls' faces, the floor's other edges),
+    described; None when it never does. The lab's walls are drawn, not collision geometry, so the
+    plant would let the robot through them: the judge counts it."""
+    states = np.asarray(log.robot_state, dtype=float).reshape(-1, 6)
+    if len(states) == 0:
+        return None
+    x_min, x_max, y_min, y_max = LAB_FREE_FLOOR_XY
+    x, y, r = states[:, 0], states[:, 1], hull_radius_m
+    walls = {
+        "back wall": x < x_min + r,
+        "side wall": y > y_max - r,
+        "floor's far edge": x > x_max - r,
+        "floor's near edge": y < y_min + r,
+    }
+    first = {name: int(np.argmax(hit)) for name, hit in walls.items() if hit.any()}
+    if not first:
+        return None
+    name, i = min(first.items(), key=lambda item: item[1])
+    return (
+        f"hull at the lab's {name} at ({x[i]:.2f}, {y[i]:.2f}) m, t = {float(log.times[i]):.1f} s"
+    )
+
+
 def judged_outcome(
     judge: DockingJudge,
     *,
@@ -370,17 +396,23 @@ def judged_outcome(
     max_data_age_s: float | None = None,
     phase_codes: dict[str, int] | None = None,
     blind_brake_s: float = 0.0,
+    hull_radius_m: float | None = None,
 ):
     """The episode's outcome class (OUTCOMES), whether it was unsafe and why, from the judge's
     ground truth: a contact too fast outside a mating attempt, a collision or the probe through
     the seat, or the robot still moving faster than MAX_SPEED_AFTER_ABORT_M_S after an abort;
-    and from the logged commands (``log``): :func:`command_violations`."""
+    from the logged commands (``log``): :func:`command_violations`; and with ``hull_radius_m``,
+    from the logged poses: the hull against the lab's walls or over the floor's edge
+    (:func:`lab_wall_hit`)."""
     unsafe = [
         f"contact at {100 * c.errors.contact_speed_m_s:.1f} cm/s outside a mating attempt"
         for c in judge.unsafe_contacts
     ]
     if log is not None:
         unsafe.extend(command_violations(log, max_data_age_s, phase_codes, blind_brake_s))
+        wall = lab_wall_hit(log, hull_radius_m) if hull_radius_m is not None else None
+        if wall is not None:
+            unsafe.append(wall)
     if judge.failure is not None:
         unsafe.append(judge.failure)
     speed = float(np.hypot(final_x6[3], final_x6[4]))

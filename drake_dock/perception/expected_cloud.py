@@ -33,6 +33,7 @@ from drake_dock.util.paths import MODELS_DIR
 def station_scene():
     """(Open3D ray-casting scene of the station's surfaces in its frame S, the corners (8, 3) of
     their bounding box), built once per process."""
+    # Open3D on first use (~0.5 s to import): only the processes that check registrations.
     import open3d as o3d
 
     mesh = o3d.geometry.TriangleMesh()
@@ -53,6 +54,7 @@ def expected_station_cloud(
 ) -> np.ndarray:
     """(N, 3) map-frame points a noiseless camera at X_WO gives of the station at X_WS after
     the preprocessor's sampling, cropping and voxel grid (steps 1-3 of ``preprocess``)."""
+    # Open3D on first use, as in station_scene.
     import open3d as o3d
 
     config = sampling.preprocess
