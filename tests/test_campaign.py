@@ -103,6 +103,19 @@ def test_campaign_resumes_and_records_crashes(tiny_yaml, tmp_path, monkeypatch):
     assert calls == [2, 3]
     assert summary["episodes"] == 4 and summary["success_rate"] == 0.75
     assert summary["docking_duration_s"] == 22.0
+    # This run's pace: the two episodes it ran, not the resumed ones.
+    pace = summary["throughput"]
+    assert pace["episodes_run"] == 2 and pace["workers"] == 1 and pace["wall_s"] > 0
+    assert pace["episodes_per_hour"] == pytest.approx(3600 * 2 / pace["wall_s"])
+    # The crashed episode is the one failure in failures.md, with its error.
+    failures = (out / "failures.md").read_text()
+    assert failures.startswith("# Failures: 1 of 4 episodes")
+    assert "| 1 | " in failures and "crash" in failures
+    # Run again when finished: nothing runs, the outputs are written anew.
+    calls.clear()
+    again = run_campaign(tiny_yaml, episodes=4, out=out, workers=1)
+    assert calls == [] and again["throughput"]["episodes_run"] == 0
+    assert again["throughput"]["episodes_per_hour"] is None
 
 
 # Real dockings, short: a low-resolution camera and starts 5-15 cm from the aligned pose.

@@ -45,3 +45,39 @@ def test_summary_medians_count_failures_and_say_whether_the_magnet_was_on():
     mixed = [_row(0, True, 1.0, True), _row(1, True, 1.0, False)]
     assert summarise(mixed)["magnet_capture"] == "mixed"
     assert summarise([_row(0, True, 1.0, None)])["magnet_capture"] is None
+
+
+def test_failures_table_lists_every_failed_or_unsafe_episode_with_its_cause():
+    from drake_dock.evaluation.campaign_failures import failures_table
+
+    start = dict(start_x=2.0, start_y=0.0, start_yaw_deg=0.0, seed=0)
+    rows = [
+        _row(0, True, 9.0, True, outcome="docked", **start),
+        _row(1, True, 9.0, True, outcome="docked_after_retry", attempt_results="pose_lost;docked"),
+        _row(
+            2,
+            False,
+            9.0,
+            True,
+            outcome="safe_abort",
+            abort_reason="station_not_found",
+            attempt_results="fov_slack;station_not_found",
+            pose_error_position_m=4.71,
+            pose_error_attitude_deg=88.0,
+            **start,
+        ),
+        _row(3, True, 9.0, True, outcome="unsafe", unsafe=True, unsafe_reasons="hull | wall"),
+    ]
+    table = failures_table(rows, (0.0, 0.0, 0.0))
+    lines = table.splitlines()
+    assert lines[0] == "# Failures: 2 of 4 episodes"
+    assert "docked 1, docked_after_retry 1, safe_abort 1, unsafe 1" in table
+    body = [line for line in lines if line.startswith("| 2 ") or line.startswith("| 3 ")]
+    assert len(body) == 2 and not any(line.startswith(("| 0 ", "| 1 ")) for line in lines)
+    # Episode 2: 2 m straight out on the axis, its camera (-x) on the station (heading off 0).
+    assert (
+        "| 2.00 / 0 / 0 | safe_abort | station_not_found | fov_slack;station_not_found |"
+        in (body[0])
+    )
+    assert "| 4.710 / 88.0 |" in body[0]
+    assert "hull / wall" in body[1]  # a pipe inside a cell does not break the table

@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import multiprocessing
+import time
 import traceback
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,6 +22,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 
 from drake_dock.config.scenario import Scenario
+from drake_dock.evaluation.campaign_failures import failures_table
 from drake_dock.evaluation.campaign_plots import plot_campaign, row_outcome
 from drake_dock.evaluation.episode import prepare_scenario, run_episode
 from drake_dock.evaluation.metrics import EXTRA_ROW_KEYS, METRIC_KEYS, OUTCOMES
@@ -36,6 +38,7 @@ ROW_KEYS = (
     "redraws",
     *METRIC_KEYS,
     *EXTRA_ROW_KEYS,
+    "wall_time_s",
     "error",
 )
 # The metrics a row carries.
@@ -45,6 +48,7 @@ ROW_METRIC_KEYS = (*METRIC_KEYS, *EXTRA_ROW_KEYS)
 def run_one_episode(scenario_yaml: str, episode: int, base_seed: int, mode: str | None) -> dict:
     """Run episode ``episode`` of a campaign (in any process); returns its CSV row as a dict."""
 
+    start = time.perf_counter()
     seed = base_seed + episode
     row = {key: None for key in ROW_KEYS}
     row.update(episode=episode, seed=seed, mode=mode)
@@ -68,6 +72,7 @@ def run_one_episode(scenario_yaml: str, episode: int, base_seed: int, mode: str 
             abort_reason="crashed",
             error=f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3)!r}",
         )
+    row["wall_time_s"] = time.perf_counter() - start
     return row
 
 
@@ -147,8 +152,11 @@ def run_campaign(
     ray_address: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
-    """Run (or resume) a campaign; writes episodes.csv, summary.json and plots; returns summary."""
+    """Run (or resume) a campaign; writes episodes.csv, summary.json (with this run's
+    ``throughput``), failures.md and plots; returns summary. A finished campaign run again only
+    writes them anew from its episodes.csv."""
     out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
     csv_path = out / "episodes.csv"
     done = {int(r["episode"]): r for r in read_rows(csv_path) if r.get("episode") is not None}
     todo = [i for i in range(episodes) if i not in done]
@@ -179,10 +187,28 @@ def run_campaign(
 
     final_rows = [rows[i] for i in sorted(rows) if i < episodes]
     summary = summarise(final_rows)
+    summary["throughput"] = throughput(
+        [rows[i] for i in todo], time.perf_counter() - started, workers, ray_address
+    )
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     station = yaml_load_typed(schema=Scenario, data=scenario_yaml).station_pose.xy_yaw()
+    (out / "failures.md").write_text(failures_table(final_rows, station))
     plot_campaign(final_rows, out, station)
     return summary
+
+
+def throughput(run_rows: list[dict], wall_s: float, workers: int, ray_address) -> dict:
+    """This run's pace (a resumed campaign: the episodes it ran, not the earlier ones): episodes
+    run, its wall time, episodes per hour, the median episode's own wall time, and how it ran."""
+    times = [float(r["wall_time_s"]) for r in run_rows if r.get("wall_time_s") is not None]
+    return {
+        "episodes_run": len(run_rows),
+        "wall_s": wall_s,
+        "episodes_per_hour": 3600.0 * len(run_rows) / wall_s if run_rows and wall_s > 0 else None,
+        "episode_wall_s_median": float(np.median(times)) if times else None,
+        "workers": workers,
+        "ray_address": ray_address,
+    }
 
 
 def _run_with_ray(scenario_yaml, todo, base_seed, mode, workers, address, record) -> None:
