@@ -84,10 +84,13 @@ class StageTimer:
                     for n, v in vars(cls).items()
                     if callable(v) and n.startswith("_") and not n.startswith("__")
                 ]
+                missing = [name for name in names if not hasattr(cls, name)]
+                if missing:  # a renamed method would drop out of the profile unnoticed
+                    raise SystemExit(
+                        f"profile_loop: {cls.__name__} has no {', '.join(missing)}; update TARGETS"
+                    )
                 for name in names:
-                    if hasattr(cls, name):
-                        wrapped = self.wrap(f"{cls.__name__}.{name}", getattr(cls, name))
-                        setattr(cls, name, wrapped)
+                    setattr(cls, name, self.wrap(f"{cls.__name__}.{name}", getattr(cls, name)))
         self._instrument_noise_and_workers()
 
     def _instrument_noise_and_workers(self) -> None:
