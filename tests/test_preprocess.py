@@ -139,6 +139,25 @@ def test_far_from_the_camera_a_wall_takes_its_noise_with_it():
     assert len(rest) == 2
 
 
+def test_a_far_noisy_wall_is_found_with_a_band_as_wide_as_its_noise():
+    """Envelope seed 7: a wall 3.9 m out, its stereo noise (sigma 7 cm along the rays) left too
+    few points within the fixed 1.2 cm band to count as a plane, and the noise stayed."""
+    rng = np.random.default_rng(4)
+    camera = np.array([2.9, -1.4, 0.5])
+    x, z = np.meshgrid(np.linspace(2.0, 5.0, 35), np.linspace(0.05, 1.2, 25))
+    wall = np.column_stack([x.ravel(), np.full(x.size, 2.5), z.ravel()])
+    rays = wall - camera
+    ranges = np.linalg.norm(rays, axis=1)
+    sigma_1m = 0.0048
+    noisy = wall + rays / ranges[:, None] * rng.normal(0, sigma_1m * ranges**2)[:, None]
+    with_noise = PreprocessConfig(depth_sigma_at_1m_m=sigma_1m)
+    rest, planes = pp.remove_planes(noisy, with_noise, camera_W=camera)
+    assert [kind for kind, _, _ in planes] == ["wall"] and len(rest) < 0.05 * len(noisy)
+    # With the fixed band alone the wall is not found: the noise would stay.
+    rest, planes = pp.remove_planes(noisy, PreprocessConfig(), camera_W=camera)
+    assert planes == [] and len(rest) == len(noisy)
+
+
 def test_noise_in_the_plane_of_a_station_face_does_not_make_it_a_wall():
     """Stereo noise scatters points through the face's plane all over the room: their bounding
     rectangle spans metres, their connected patch is the face's (the extent test reads the

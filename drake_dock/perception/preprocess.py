@@ -246,12 +246,15 @@ def remove_planes(
         normal, d = _fit_plane_ransac(
             rest, config.plane_distance_m, config.plane_ransac_iterations, rng
         )
-        inliers = np.abs(rest @ normal + d) < config.plane_distance_m
+        kind = classify_plane(normal, config.plane_angle_tolerance_deg)
+        distance = np.abs(rest @ normal + d)
+        band = _inlier_band(rest[distance < config.plane_distance_m], kind, config, camera_W)
+        inliers = distance < band
         if inliers.sum() < config.plane_min_points:
             break
         normal, d = _refine_plane(rest[inliers])
-        inliers = np.abs(rest @ normal + d) < config.plane_distance_m
         kind = classify_plane(normal, config.plane_angle_tolerance_deg)
+        inliers = np.abs(rest @ normal + d) < band
         if kind == "other" or (
             kind == "wall" and _in_plane_extent(rest[inliers], normal) < MIN_WALL_EXTENT_M
         ):
@@ -266,6 +269,31 @@ def remove_planes(
     return np.concatenate([rest, kept_aside]), removed
 
 
+def _noise_band(points, sigmas: float, config: PreprocessConfig, camera_W):
+    """``sigmas`` times the depth noise predicted at each point's range from ``camera_W``
+    (sigma_z = depth_sigma_at_1m_m r^2) [m]; 0 without a camera or a noise model."""
+    sigma_1m = config.depth_sigma_at_1m_m or 0.0
+    if camera_W is None or sigma_1m <= 0 or sigmas <= 0:
+        return 0.0
+    range2 = np.sum((points - np.asarray(camera_W, dtype=float)) ** 2, axis=1)
+    return sigmas * sigma_1m * range2
+
+
+def _inlier_band(near_points, kind: str, config: PreprocessConfig, camera_W=None) -> float:
+    """Distance from a plane within which a point is its inlier [m]: ``plane_distance_m``; for a
+    wall, or ``wall_clearance_sigmas`` times the depth noise at the median range of its points
+    within ``plane_distance_m`` (``near_points``) when that is more. Stereo depth scatters a wall
+    3.9 m out by 7 cm, and the fixed 1.2 cm band held 171 of its 875 points (envelope seed 7):
+    fewer than ``plane_min_points``, and too sparse to form a wall-sized patch, so the wall stayed
+    and its noise was registered as the station. The plane's range, not each point's: with each
+    point's own, a station face 1.2 m out took in a strip of the side wall 3 m behind it (its
+    wider band), which made the face a wall."""
+    if kind != "wall" or len(near_points) == 0:
+        return config.plane_distance_m
+    noise = _noise_band(near_points, config.wall_clearance_sigmas, config, camera_W)
+    return float(max(config.plane_distance_m, np.median(noise)))
+
+
 def _clear_of_plane(
     points, normal, d, kind: str, config: PreprocessConfig, camera_W=None
 ) -> np.ndarray:
@@ -276,12 +304,8 @@ def _clear_of_plane(
     signed = points @ normal + d
     if kind == "floor":
         return signed > config.floor_clearance_m
-    clearance = config.wall_clearance_m
-    sigma_1m = config.depth_sigma_at_1m_m or 0.0
-    if camera_W is not None and sigma_1m > 0 and config.wall_clearance_sigmas > 0:
-        range2 = np.sum((points - np.asarray(camera_W, dtype=float)) ** 2, axis=1)
-        clearance = np.maximum(clearance, config.wall_clearance_sigmas * sigma_1m * range2)
-    return np.abs(signed) > clearance
+    noise = _noise_band(points, config.wall_clearance_sigmas, config, camera_W)
+    return np.abs(signed) > np.maximum(config.wall_clearance_m, noise)
 
 
 def remove_statistical_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
