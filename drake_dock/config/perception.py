@@ -36,7 +36,9 @@ class PreprocessConfig:
     # than wall_clearance_sigmas times the depth noise predicted at the point's range (sigma_z =
     # depth_sigma_at_1m_m r^2; None: the scenario camera's, scenario.perception_config) when that
     # is more: stereo noise 3.8 m out scatters a wall 5 cm deep, and its remnants beyond 4 cm
-    # formed station-sized clusters that GO-ICP registered (envelope seeds 11, 35, 53).
+    # formed station-sized clusters that GO-ICP registered (envelope seeds 11, 35, 53). A wall's
+    # inliers too lie within wall_clearance_sigmas of the noise at the wall's range (or
+    # plane_distance_m when that is more; seed 7: the fixed band held a fifth of a far wall).
     wall_clearance_m: float = 0.04
     wall_clearance_sigmas: float = 2.0
     depth_sigma_at_1m_m: float | None = None

@@ -235,8 +235,8 @@ def remove_planes(
     the walls behind it are still found: the search stopped at the first such plane before, and
     a side wall in view stayed in the cloud when the station's face came first. At most
     ``max_planes`` planes are removed, in at most twice as many searches. ``camera_W``: the
-    camera's position, for the wall clearance that grows with the depth noise at a point's
-    range (:func:`_clear_of_plane`)."""
+    camera's position, for a wall's inlier band and clearance, which grow with the depth noise at
+    the wall's and at each point's range (:func:`_inlier_band`, :func:`_clear_of_plane`)."""
     rng = np.random.default_rng(seed)
     removed = []
     rest, kept_aside = points, points[:0]
