@@ -82,25 +82,19 @@ def test_the_hull_through_a_lab_wall_is_unsafe():
     log.robot_state[:, 1] = 0.0
     log.robot_state[:, 0] = np.linspace(-0.5, -1.2, n)  # backwards into the back wall
     assert "back wall" in lab_wall_hit(log, 0.15)
-    judge = DockingJudge((0.0, 0.0, 0.0))
-    outcome = judged_outcome(
-        judge,
-        success=False,
-        attempts=1,
-        aborted=True,
-        final_x6=np.zeros(6),
-        log=log,
-        hull_radius_m=0.15,
-    )
+
+    def outcome_of_an_abort():
+        return judged_outcome(
+            DockingJudge((0.0, 0.0, 0.0)),
+            success=False,
+            attempts=1,
+            aborted=True,
+            final_x6=np.zeros(6),
+            log=log,
+            hull_radius_m=0.15,
+        )
+
+    outcome = outcome_of_an_abort()
     assert outcome["outcome"] == "unsafe" and "back wall" in outcome["unsafe_reasons"][0]
     log.robot_state[:, 0] = 1.0  # inside, clear of every wall: a safe abort
-    outcome = judged_outcome(
-        judge,
-        success=False,
-        attempts=1,
-        aborted=True,
-        final_x6=np.zeros(6),
-        log=log,
-        hull_radius_m=0.15,
-    )
-    assert outcome["outcome"] == "safe_abort"
+    assert outcome_of_an_abort()["outcome"] == "safe_abort"
