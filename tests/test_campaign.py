@@ -21,7 +21,13 @@ max_duration_s: 1.0
 control: {max_solve_time_s: 1000000.0}
 """
 # Wall-clock figures differ between runs by nature.
-TIMING_KEYS = {"goicp_runtime_s", "mpc_solve_ms_median", "mpc_solve_ms_p95", "real_time_factor"}
+TIMING_KEYS = {
+    "goicp_runtime_s",
+    "mpc_solve_ms_median",
+    "mpc_solve_ms_p95",
+    "real_time_factor",
+    "wall_time_s",
+}
 
 
 @pytest.fixture(scope="module")
