@@ -1,6 +1,8 @@
 """failures.md of a campaign: every episode that did not dock, or was unsafe, with its cause (#14:
 "every failure explained by cause")."""
 
+from collections import Counter
+
 from drake_dock.evaluation.campaign_plots import row_outcome, start_in_station
 
 DOCKED = ("docked", "docked_after_retry")
@@ -19,9 +21,7 @@ def failures_table(rows: list[dict], station_xy_yaw) -> str:
     them), outcome, abort reason, the result of each attempt, why it was unsafe, and how far the
     final station estimate was from the truth (a wrong estimate is the usual cause)."""
     failed = [r for r in rows if row_outcome(r) not in DOCKED or r.get("unsafe")]
-    counts = {}
-    for r in rows:
-        counts[row_outcome(r)] = counts.get(row_outcome(r), 0) + 1
+    counts = Counter(row_outcome(r) for r in rows)
     lines = [
         f"# Failures: {len(failed)} of {len(rows)} episodes",
         "",

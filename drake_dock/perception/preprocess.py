@@ -319,11 +319,6 @@ def remove_statistical_outliers(points: np.ndarray, config: PreprocessConfig) ->
     return points[np.asarray(keep, dtype=np.int64)]
 
 
-def remove_outliers(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
-    """Statistical outlier removal, then the station's cluster (:func:`station_cluster`)."""
-    return select_station(remove_statistical_outliers(points, config), config)
-
-
 def select_station(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
     """The station's cluster (:func:`station_cluster`; all points when clustering is off)."""
     if config.cluster_eps_m > 0 and len(points) >= 3:

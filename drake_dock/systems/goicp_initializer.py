@@ -79,7 +79,8 @@ class GoIcpInitializer(LeafSystem):
         # Built (or loaded from the disk cache) once, here, not in the first update.
         self._dt = cached_distance_transform(self._model, g.dt_grid_size, g.dt_extent_factor)
         goicp.warm_up()
-        station_scene()  # the fit check's ray-casting scene (Open3D, ~1 s once), not in an update
+        if not realtime:  # the fit check's ray-casting scene (~1 s once), not in an update;
+            station_scene()  # a worker builds its own (initial_pose_of_cloud)
         self._worker = None
         self._pending: StationCloud | None = None  # the cloud whose registration is running
         if realtime:
