@@ -123,6 +123,26 @@ def test_a_wrong_pose_estimate_invalidates_inconsistent_features():
     assert np.all(outputs(system, context)["features_valid"] == 1)
 
 
+def test_prediction_takes_the_upright_station():
+    """An estimate slid 8 cm down the station's face and pitched 2.5 deg (a 6-DOF GICP near the
+    face, envelope seed 42) predicts the fiducials as the upright station at its planar pose
+    does: all four found in the right order, not the lower pair in the upper pair's slots."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    pose = robot_pose_in_front(0.5, 0.02)
+    frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
+    tilted = RigidTransform(
+        X_WS.rotation().multiply(RollPitchYaw(0.0, np.radians(2.5), 0.0).ToRotationMatrix()),
+        X_WS.translation() + [0.0, 0.0, -0.08],
+    )
+    system = BlobDetector(K)
+    context = fixed_context(system, frame, pose, StationPoseEstimate(X_WS=tilted, valid=True))
+    run_update(system, context)
+    out = outputs(system, context)
+    assert np.all(out["features_valid"] == 1)
+    np.testing.assert_allclose(out["features_px"].reshape(-1, 2), frame.s_true_px, atol=0.5)
+
+
 def test_periodic_update_in_a_simulator():
     pose = robot_pose_in_front(1.2, -0.05)
     frame = render_synthetic(pose, X_WS, K, CAMERA.width, CAMERA.height)
@@ -220,6 +240,34 @@ def test_depth_frames_says_which_frames_give_depths():
     system.GetInputPort("image_time").FixValue(context, [0.9])  # a depth frame
     run_update(system, context)
     np.testing.assert_allclose(outputs(system, context)["depths"], frame.Z_true + 0.5, atol=0.01)
+
+
+def test_depths_between_depth_frames_follow_the_robot():
+    """Between depth frames a feature's depth is the estimate's prediction at the robot's new
+    pose plus the offset measured at the last read: the robot moves 10 cm closer with an
+    estimate 2 cm off, and the depths are the new view's true ones, not the last frame's."""
+    biased = frames.pose_from_planar(*(X_WS.translation()[:2] + [0.02, 0.0]), 0.3)
+    estimate = StationPoseEstimate(X_WS=biased, valid=True)
+    system = BlobDetector(K, depth_frames=lambda capture_time_s: capture_time_s < 1.0)
+    far_pose = robot_pose_in_front(1.0)
+    far = render_synthetic(far_pose, X_WS, K, CAMERA.width, CAMERA.height)
+    context = fixed_context(system, far, far_pose, estimate)
+    system.GetInputPort("image_time").FixValue(context, [0.5])
+    run_update(system, context)
+    np.testing.assert_allclose(outputs(system, context)["depths"], far.Z_true, atol=0.01)
+    near_pose = robot_pose_in_front(0.9)
+    near = render_synthetic(near_pose, X_WS, K, CAMERA.width, CAMERA.height)
+    color, depth = images(near)
+    depth.mutable_data[...] += 0.5  # never read: not a depth frame
+    system.GetInputPort("color_image").FixValue(context, color)
+    system.GetInputPort("depth_image").FixValue(context, depth)
+    system.GetInputPort("robot_state").FixValue(context, np.concatenate([near_pose, np.zeros(3)]))
+    system.GetInputPort("image_time").FixValue(context, [1.5])
+    run_update(system, context)
+    out = outputs(system, context)
+    assert np.all(out["features_valid"] == 1)
+    np.testing.assert_allclose(out["depths"], near.Z_true, atol=0.01)
+    assert np.all(np.abs(out["depths"] - far.Z_true) > 0.08)
 
 
 @pytest.mark.parametrize(

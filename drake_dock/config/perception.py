@@ -33,8 +33,9 @@ class PreprocessConfig:
     # Points lower than this above the floor plane are removed with it (floor clutter, noise) [m].
     floor_clearance_m: float = 0.015
     # Points closer than this to a removed wall go with it (posters, skirting, noise) [m], or
-    # than wall_clearance_sigmas times the depth noise predicted at the point's range (sigma_z =
-    # depth_sigma_at_1m_m r^2; None: the scenario camera's, scenario.perception_config) when that
+    # than wall_clearance_sigmas times the depth noise predicted along the point's ray (sigma_z
+    # r / z, sigma_z = depth_sigma_at_1m_m z^2 at optical depth z and range r; None: the
+    # scenario camera's, scenario.perception_config) when that
     # is more: stereo noise 3.8 m out scatters a wall 5 cm deep, and its remnants beyond 4 cm
     # formed station-sized clusters that GO-ICP registered (envelope seeds 11, 35, 53). A wall's
     # inliers too lie within wall_clearance_sigmas of the noise at the wall's range (or

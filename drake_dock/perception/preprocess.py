@@ -224,7 +224,11 @@ def _refine_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def remove_planes(
-    points: np.ndarray, config: PreprocessConfig, seed: int = 0, camera_W: np.ndarray | None = None
+    points: np.ndarray,
+    config: PreprocessConfig,
+    seed: int = 0,
+    camera_W: np.ndarray | None = None,
+    camera_axis_W: np.ndarray | None = None,
 ):
     """RANSAC plane removal with the orientation constraint (2.19)-(2.22); returns
     (remaining points, [(kind, normal, d), ...]). Hypotheses are scored on a sample of at most
@@ -236,7 +240,9 @@ def remove_planes(
     a side wall in view stayed in the cloud when the station's face came first. At most
     ``max_planes`` planes are removed, in at most twice as many searches. ``camera_W``: the
     camera's position, for a wall's inlier band and clearance, which grow with the depth noise at
-    the wall's and at each point's range (:func:`_inlier_band`, :func:`_clear_of_plane`)."""
+    the wall's and at each point's range (:func:`_inlier_band`, :func:`_clear_of_plane`);
+    ``camera_axis_W``: its optical axis (the noise model's depth is along it)."""
+    camera = None if camera_W is None else (camera_W, camera_axis_W)
     rng = np.random.default_rng(seed)
     removed = []
     rest, kept_aside = points, points[:0]
@@ -248,7 +254,7 @@ def remove_planes(
         )
         kind = classify_plane(normal, config.plane_angle_tolerance_deg)
         distance = np.abs(rest @ normal + d)
-        band = _inlier_band(rest[distance < config.plane_distance_m], kind, config, camera_W)
+        band = _inlier_band(rest[distance < config.plane_distance_m], kind, config, camera)
         inliers = distance < band
         if inliers.sum() < config.plane_min_points:
             break
@@ -263,23 +269,29 @@ def remove_planes(
             continue
         if kind == "floor" and normal[2] < 0:
             normal, d = -normal, -d
-        rest = rest[~inliers & _clear_of_plane(rest, normal, d, kind, config, camera_W)]
-        kept_aside = kept_aside[_clear_of_plane(kept_aside, normal, d, kind, config, camera_W)]
+        rest = rest[~inliers & _clear_of_plane(rest, normal, d, kind, config, camera)]
+        kept_aside = kept_aside[_clear_of_plane(kept_aside, normal, d, kind, config, camera)]
         removed.append((kind, normal, d))
     return np.concatenate([rest, kept_aside]), removed
 
 
-def _noise_band(points, sigmas: float, config: PreprocessConfig, camera_W):
-    """``sigmas`` times the depth noise predicted at each point's range from ``camera_W``
-    (sigma_z = depth_sigma_at_1m_m r^2) [m]; 0 without a camera or a noise model."""
+def _noise_band(points, sigmas: float, config: PreprocessConfig, camera):
+    """``sigmas`` times the depth noise predicted along each point's ray from ``camera``
+    ((position, optical axis or None) in the map frame) [m]; 0 without a camera or a noise
+    model. The stereo model's noise is in the optical depth z, sigma_z = depth_sigma_at_1m_m
+    z^2 (``sim/stereo_depth``), and moves a point along its ray, by sigma_z r / z; without an
+    axis z is taken as the range r."""
     sigma_1m = config.depth_sigma_at_1m_m or 0.0
-    if camera_W is None or sigma_1m <= 0 or sigmas <= 0:
+    if camera is None or sigma_1m <= 0 or sigmas <= 0:
         return 0.0
-    range2 = np.sum((points - np.asarray(camera_W, dtype=float)) ** 2, axis=1)
-    return sigmas * sigma_1m * range2
+    position, axis = camera
+    rays = points - np.asarray(position, dtype=float)
+    r = np.linalg.norm(rays, axis=1)
+    z = r if axis is None else np.maximum(rays @ np.asarray(axis, dtype=float), 0.0)
+    return sigmas * sigma_1m * z * r
 
 
-def _inlier_band(near_points, kind: str, config: PreprocessConfig, camera_W=None) -> float:
+def _inlier_band(near_points, kind: str, config: PreprocessConfig, camera=None) -> float:
     """Distance from a plane within which a point is its inlier [m]: ``plane_distance_m``; for a
     wall, or ``wall_clearance_sigmas`` times the depth noise at the median range of its points
     within ``plane_distance_m`` (``near_points``) when that is more. Stereo depth scatters a wall
@@ -290,21 +302,21 @@ def _inlier_band(near_points, kind: str, config: PreprocessConfig, camera_W=None
     wider band), which made the face a wall."""
     if kind != "wall" or len(near_points) == 0:
         return config.plane_distance_m
-    noise = _noise_band(near_points, config.wall_clearance_sigmas, config, camera_W)
+    noise = _noise_band(near_points, config.wall_clearance_sigmas, config, camera)
     return float(max(config.plane_distance_m, np.median(noise)))
 
 
 def _clear_of_plane(
-    points, normal, d, kind: str, config: PreprocessConfig, camera_W=None
+    points, normal, d, kind: str, config: PreprocessConfig, camera=None
 ) -> np.ndarray:
     """Points that stay after a plane's removal: those more than the floor clearance above a
     floor (or below it go too), more than the wall clearance from a wall (posters, skirting,
     noise): ``wall_clearance_m``, or ``wall_clearance_sigmas`` times the depth noise predicted
-    at the point's range from ``camera_W`` when that is more."""
+    along the point's ray from ``camera`` when that is more."""
     signed = points @ normal + d
     if kind == "floor":
         return signed > config.floor_clearance_m
-    noise = _noise_band(points, config.wall_clearance_sigmas, config, camera_W)
+    noise = _noise_band(points, config.wall_clearance_sigmas, config, camera)
     return np.abs(signed) > np.maximum(config.wall_clearance_m, noise)
 
 
@@ -360,8 +372,10 @@ def preprocess_points(
     config: PreprocessConfig | None = None,
     timestamp_s: float = 0.0,
     seed: int = 0,
+    camera_axis_W: np.ndarray | None = None,
 ) -> StationCloud:
-    """Steps 2-5 on points already in the map frame."""
+    """Steps 2-5 on points already in the map frame (``camera_axis_W``: the optical axis, for
+    the depth noise of :func:`remove_planes`)."""
     config = config or PreprocessConfig()
     camera_position_W = np.asarray(camera_position_W, dtype=float).reshape(3)
     points_W = np.asarray(points_W, dtype=float).reshape(-1, 3)
@@ -375,7 +389,7 @@ def preprocess_points(
     pts = crop_roi(points_W, config, camera_position_W)
     pts = voxel_downsample(pts, config.voxel_size_m)
     out.voxel_points = len(pts)
-    pts, out.planes = remove_planes(pts, config, seed, camera_position_W)
+    pts, out.planes = remove_planes(pts, config, seed, camera_position_W, camera_axis_W)
     pts = remove_statistical_outliers(pts, config)
     out.obstacle_points_W = pts[pts[:, 2] >= config.obstacle_min_height_m]
     pts = select_station(pts, config)
@@ -485,7 +499,7 @@ def preprocess_depth(
             X_WO=X_WO,
         )
     cloud = preprocess_points(
-        transform_points(X_WO, points_O), X_WO[:3, 3], config, timestamp_s, seed
+        transform_points(X_WO, points_O), X_WO[:3, 3], config, timestamp_s, seed, X_WO[:3, 2]
     )
     cloud.X_WO = X_WO
     shape = np.shape(depth)

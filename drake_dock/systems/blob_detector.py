@@ -10,6 +10,7 @@ from drake_dock.config.features import BlobDetectorConfig
 from drake_dock.perception import blobs, features
 from drake_dock.perception.blobs import N_FIDUCIALS
 from drake_dock.perception.pose_estimate import StationPoseEstimate
+from drake_dock.vehicle import frames
 
 
 def valid_station_pose(estimate: StationPoseEstimate | None) -> RigidTransform | None:
@@ -17,6 +18,19 @@ def valid_station_pose(estimate: StationPoseEstimate | None) -> RigidTransform |
     if estimate is None or not estimate.valid:
         return None
     return estimate.X_WS
+
+
+def held_depths(
+    last_Z: np.ndarray, last_valid: np.ndarray, offsets: np.ndarray, Z_pred: np.ndarray | None
+) -> np.ndarray:
+    """Depths [m] of the features between two depth reads: the prediction from the pose
+    estimate and this update's robot state plus the offset measured at the last read (the
+    estimate's error there), so the depth follows the robot's motion; without a prediction or
+    an offset the last depth; NaN for a feature not valid at the last update."""
+    held = np.where(last_valid, last_Z, np.nan)
+    if Z_pred is None:
+        return held
+    return np.where(last_valid & np.isfinite(offsets), Z_pred + offsets, held)
 
 
 class BlobDetector(LeafSystem):
@@ -58,8 +72,9 @@ class BlobDetector(LeafSystem):
     ``depth_frames`` (a function of the frame's capture time,
     :func:`drake_dock.systems.rgbd_camera.frames_read_by`) the depth
     image is read only for the frames it accepts (in simulation those the point-cloud pipeline
-    draws anyway); in between a feature valid at the last update keeps its depth, a new one
-    takes the fallback.
+    draws anyway); in between a feature valid at the last update moves its depth with the
+    prediction (:func:`held_depths`: the robot approaches 1-2 cm between depth frames), a new
+    one takes the fallback.
     Entries of features that are not valid hold the prediction from the pose estimate (or the
     layout fit) when there is one, else their last value: read ``valid`` before using them.
     """
@@ -102,6 +117,8 @@ class BlobDetector(LeafSystem):
             index = self.DeclareDiscreteState(np.asarray(init, dtype=float))
             self._groups[name] = index
             self.DeclareStateOutputPort(name, index)
+        # Each feature's measured depth minus its prediction at the last depth read (NaN: none).
+        self._groups["depth_offsets"] = self.DeclareDiscreteState(np.full(N_FIDUCIALS, np.nan))
         # The window depends on the state and the pose prediction, not on the images (no loop
         # through a camera that draws it).
         self.DeclareVectorOutputPort(
@@ -125,14 +142,21 @@ class BlobDetector(LeafSystem):
         return self._config
 
     def _prediction(self, context):
-        """Pixels and depths of the fiducials projected from the pose estimate, or (None, None)."""
+        """Pixels and depths of the fiducials projected from the pose estimate, or (None, None).
+
+        The station stands on the floor, so the prediction takes the estimate's planar part
+        (x, y, yaw) only: near the station the cloud is mostly its face, along which a 6-DOF
+        GICP estimate slides down by up to 10 cm and pitches by 3 deg (envelope seed 42 at
+        0.5-0.8 m), which moved the predicted fiducials 60 px down, onto the lower pair: the
+        gate then took the lower fiducials for the upper ones and DOCK lost its features."""
         if not self._estimate.HasValue(context):
             return None, None
         X_WS = valid_station_pose(self._estimate.Eval(context))
         if X_WS is None:
             return None, None
         x = self._state.Eval(context)
-        s_pred, Z_pred = features.project_fiducials(x[:3], X_WS, self._K)
+        X_WS_upright = frames.pose_from_planar(*frames.planar_from_pose(X_WS))
+        s_pred, Z_pred = features.project_fiducials(x[:3], X_WS_upright, self._K)
         if not np.all(Z_pred > 0):
             return None, None
         return s_pred, Z_pred
@@ -163,6 +187,7 @@ class BlobDetector(LeafSystem):
         hint, s_pred, Z_pred = self._search_hint(context)
         old = context.get_discrete_state(self._groups["features_px"]).get_value().reshape(-1, 2)
         old_Z = context.get_discrete_state(self._groups["depths"]).get_value()
+        old_valid = context.get_discrete_state(self._groups["features_valid"]).get_value()
         window_rgb = None
         if self._color_window.HasValue(context) and self._image_shape is not None:
             window_rgb = self._color_window.Eval(context).data
@@ -184,12 +209,14 @@ class BlobDetector(LeafSystem):
             fallback_s, fallback_Z = old, old_Z
         s = np.where(valid[:, None], match.s_px, fallback_s)
         s = np.where(np.isfinite(s), s, old)
+        offsets = context.get_discrete_state(self._groups["depth_offsets"]).get_value().copy()
         if self._reads_depth(context):
             depth_image = self._depth.Eval(context).data
             Z = blobs.robust_depths(depth_image[..., 0], s, self._config.depth_window_px)
-        else:  # the depths of the last update for the features it had, else the fallback
-            old_valid = context.get_discrete_state(self._groups["features_valid"]).get_value()
-            Z = np.where(old_valid > 0.5, old_Z, np.nan)
+            offsets = np.full(N_FIDUCIALS, np.nan) if Z_pred is None else Z - Z_pred
+            offsets = np.where(valid, offsets, np.nan)
+        else:
+            Z = held_depths(old_Z, old_valid > 0.5, offsets, Z_pred)
         Z = np.where(valid & np.isfinite(Z), Z, fallback_Z)
         Z = np.where(np.isfinite(Z) & (Z > 0), Z, old_Z)
         g = self._groups
@@ -198,6 +225,7 @@ class BlobDetector(LeafSystem):
             features.pixels_to_normalized(s, self._K).reshape(-1)
         )
         discrete_state.get_mutable_vector(g["depths"]).SetFromVector(Z)
+        discrete_state.get_mutable_vector(g["depth_offsets"]).SetFromVector(offsets)
         discrete_state.get_mutable_vector(g["features_valid"]).SetFromVector(valid.astype(float))
         stamp = (
             float(self._image_time.Eval(context)[0])
