@@ -17,6 +17,7 @@ thrust (the allocation is linear in the wrench), never longer than the bound.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,6 +57,11 @@ class DeadReckoner:
         keep = [i for i, (t, _) in enumerate(self.commands) if t > self.sample_time_s]
         first = keep[0] - 1 if keep else len(self.commands) - 1
         self.commands = self.commands[max(first, 0) :] if self.commands else []
+
+    def copy(self) -> DeadReckoner:
+        """A copy to update: a new command list, the rest shared (the vehicle parameters, and
+        the sample's state and the commands' arrays, which are replaced, never changed)."""
+        return dataclasses.replace(self, commands=list(self.commands))
 
     def command(self, t: float, u) -> None:
         """The command in effect from ``t`` on."""

@@ -4,7 +4,6 @@ dead-reckoned momentum, then zero thrust (thin wrapper of :mod:`drake_dock.contr
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +81,8 @@ class BlindBrake(LeafSystem):
     def _update(self, context, state):
         if context.get_abstract_state(self._memory).get_value().plan is not None:
             return  # planned once, at the abort
-        memory = copy.deepcopy(context.get_abstract_state(self._memory).get_value())
+        last = context.get_abstract_state(self._memory).get_value()
+        memory = BlindBrakeState(last.reckoner.copy(), last.plan)
         t = context.get_time()
         age = float(self._age.Eval(context)[0])
         if age <= FRESH_AGE_S:
