@@ -10,7 +10,12 @@ from scipy.spatial.transform import Rotation
 
 from drake_dock.config.perception import GicpConfig
 from drake_dock.config.scenario import Scenario
-from drake_dock.perception.gicp import alignment_quality, refine, station_gicp_model
+from drake_dock.perception.gicp import (
+    alignment_quality,
+    data_point_limits,
+    refine,
+    station_gicp_model,
+)
 from drake_dock.perception.preprocess import preprocess_depth
 from drake_dock.systems.gicp_tracker import plausible_motion
 
@@ -315,3 +320,28 @@ def test_a_warm_up_refinement_leaves_no_visible_model_behind(view):
     assert model._visible_cache  # a refinement keeps the model it saw
     refine_against_station(*args, warm_up=True)
     assert not model._visible_cache
+
+
+def test_tracking_takes_points_in_proportion_to_the_depth_noise_variance():
+    """A tracking update's point count: tracking_min_data_points x (RMS noise / reference)^2
+    within [min, max]; the full count for a first refinement or without a camera."""
+    config = dataclasses.replace(GicpConfig(), depth_sigma_at_1m_m=0.0048)
+    X_WO = np.eye(4)
+    X_WO[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # optical z along the map's +x
+    view = (X_WO, np.eye(3))
+
+    def at(z):
+        return np.column_stack([np.full(50, z), np.linspace(-0.2, 0.2, 50), np.zeros(50)])
+
+    assert data_point_limits(at(1.2), config, view, tracking=True) == (600, 300)
+    wanted = math.ceil(600 * (0.0048 * 2.5**2 / 0.021) ** 2)
+    assert 600 < wanted < 2000
+    assert data_point_limits(at(2.5), config, view, tracking=True) == (
+        wanted,
+        round(1000 * wanted / 2000),
+    )
+    assert data_point_limits(at(3.5), config, view, tracking=True) == (2000, 1000)
+    assert data_point_limits(at(1.2), config, view, tracking=False) == (2000, 1000)
+    assert data_point_limits(at(1.2), config, None, tracking=True) == (2000, 1000)
+    off = dataclasses.replace(config, tracking_min_data_points=0)
+    assert data_point_limits(at(1.2), off, view, tracking=True) == (2000, 1000)

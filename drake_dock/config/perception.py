@@ -276,6 +276,15 @@ class GicpConfig:
     # need the basin (0 = all).
     max_data_points: int = 2000
     coarse_data_points: int = 1000
+    # A tracking update takes fewer points where the depth is less noisy: a fit's error to N
+    # points of noise sigma goes as sigma / sqrt(N), so it takes tracking_min_data_points times
+    # (the cloud's predicted RMS depth noise / tracking_noise_reference_m)^2 points, within
+    # [tracking_min_data_points, max_data_points], and the coarse share in proportion (0: always
+    # max_data_points; without a camera pose or noise model too). Measured on stereo frames
+    # (scripts/measure_gicp_tracking.py): 600 points track as well as 2000 at 1.2 m and at 2.1 m
+    # (2.1 cm of noise) for a third of the CPU; at 3.0 m (4.3 cm) 600 or 1000 double the error.
+    tracking_min_data_points: int = 600
+    tracking_noise_reference_m: float = 0.021
 
 
 @dataclass

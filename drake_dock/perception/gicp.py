@@ -38,6 +38,7 @@ points within ``inlier_distance_m`` of the model, inlier RMSE = RMS of those dis
 from __future__ import annotations
 
 import functools
+import math
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -353,6 +354,26 @@ def inlier_distance(data_W: np.ndarray, config: GicpConfig, view=None) -> float:
     return inlier_distance_for(config, noise)
 
 
+def data_point_limits(
+    data_W: np.ndarray, config: GicpConfig, view=None, tracking: bool = False
+) -> tuple[int, int]:
+    """(at most this many data points, of those this many in the subsampled rounds) of a
+    refinement (0: all): ``max_data_points`` and ``coarse_data_points``; for a tracking update
+    seen from the camera of ``view`` = (X_WO, K), ``tracking_min_data_points`` times (the
+    predicted RMS depth noise / ``tracking_noise_reference_m``)^2 within [min, max] (the fit's
+    error goes as the noise over the square root of the count), the coarse share in proportion."""
+    limit, coarse = config.max_data_points, config.coarse_data_points
+    least = config.tracking_min_data_points
+    if not (tracking and view is not None and least > 0 and limit > least):
+        return limit, coarse
+    if not config.depth_sigma_at_1m_m or config.tracking_noise_reference_m <= 0:
+        return limit, coarse
+    noise = predicted_depth_rms(data_W, view[0], config.depth_sigma_at_1m_m)
+    wanted = least * (noise / config.tracking_noise_reference_m) ** 2
+    count = int(min(limit, max(least, math.ceil(wanted))))
+    return count, int(round(coarse * count / limit))
+
+
 def refine(
     data_W: np.ndarray,
     model: GicpModel,
@@ -382,8 +403,9 @@ def refine(
     # of it form lines whose k-NN covariances are degenerate; Open3D's GICP then diverged); the
     # coarse rounds take a prefix of it (GicpConfig.coarse_data_points).
     data = data[np.random.default_rng(0).permutation(len(data))]
-    if config.max_data_points and len(data) > config.max_data_points:
-        data = data[: config.max_data_points]
+    limit, coarse_points = data_point_limits(data, config, view, tracking)
+    if limit and len(data) > limit:
+        data = data[:limit]
     data = np.ascontiguousarray(data)
     if config.backend not in BACKENDS:
         raise ValueError(f"unknown GICP backend {config.backend!r} ({', '.join(BACKENDS)})")
@@ -404,8 +426,8 @@ def refine(
                 reuse = 0.0  # the coarse round moved the estimate: see it from where it is now
             target = model.visible_model(np.linalg.inv(X_SW), view[0], view[1], reuse)
         round_data = data
-        if round_.subsample and 0 < config.coarse_data_points < len(data):
-            round_data = data[: config.coarse_data_points]
+        if round_.subsample and 0 < coarse_points < len(data):
+            round_data = data[:coarse_points]
         if round_.trim:
             # Drop the points far from the (visible) model -- depth noise behind silhouettes,
             # mixed surfaces -- before the accurate final round: they bias its in-plane rotation.
