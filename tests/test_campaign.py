@@ -122,6 +122,10 @@ def test_campaign_resumes_and_records_crashes(tiny_yaml, tmp_path, monkeypatch):
     again = run_campaign(tiny_yaml, episodes=4, out=out, workers=1)
     assert calls == [] and again["throughput"]["episodes_run"] == 0
     assert again["throughput"]["episodes_per_hour"] is None
+    # A report of an unfinished campaign: its 4 episodes of 6 planned, none run.
+    report = run_campaign(tiny_yaml, episodes=6, out=out, workers=1, report_only=True)
+    assert calls == [] and report["episodes"] == 4 and report["episodes_planned"] == 6
+    assert len(read_rows(out / "episodes.csv")) == 4
 
 
 # Real dockings, short: a low-resolution camera and starts 5-15 cm from the aligned pose.
@@ -204,3 +208,30 @@ def test_episode_processes_end_with_a_killed_campaign(tmp_path):
             raise AssertionError("the pool worker outlived its killed parent")
     finally:
         proc.kill()
+
+
+def test_report_only_without_episodes_is_a_one_line_error(tmp_path):
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drake_dock.cli",
+            "campaign",
+            "--scenario",
+            "diagrams/sim.yaml",
+            "--episodes",
+            "5",
+            "--report-only",
+            "--out",
+            str(tmp_path / "none"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "no episodes.csv" in result.stderr and str(tmp_path / "none") in result.stderr

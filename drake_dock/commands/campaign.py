@@ -21,6 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run as Ray tasks: 'local' (in-process cluster), 'auto' or host:port",
     )
     parser.add_argument("--out", default="out/campaign", help="output folder")
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run no episode: write summary.json, failures.md and campaign.png from the "
+        "episodes already in --out's episodes.csv (a stopped campaign's picture so far)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise UserError(f"--workers must be at least 1, got {args.workers}")
     scenario = load_scenario(args.scenario)
+    if args.report_only and not (Path(args.out) / "episodes.csv").is_file():
+        raise UserError(f"--report-only: no episodes.csv in {args.out}")
     base_seed = scenario.seed if args.seed is None else args.seed
     with tqdm(total=args.episodes, unit="episode", desc="campaign") as bar:
 
@@ -52,10 +60,12 @@ def run(args: argparse.Namespace) -> int:
             workers=args.workers,
             ray_address=args.ray_address,
             progress=progress,
+            report_only=args.report_only,
         )
     print(
         f"success rate {100 * summary['success_rate']:.0f} % over {summary['episodes']} "
-        f"episodes; median docking {summary.get('docking_duration_s')} s"
+        f"of {summary['episodes_planned']} episodes; median docking "
+        f"{summary.get('docking_duration_s')} s"
     )
     print(Path(args.out) / "summary.json")
     return 0

@@ -151,15 +151,17 @@ def run_campaign(
     workers: int = 2,
     ray_address: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    report_only: bool = False,
 ) -> dict:
     """Run (or resume) a campaign; writes episodes.csv, summary.json (with this run's
     ``throughput``), failures.md and plots; returns summary. A finished campaign run again only
-    writes them anew from its episodes.csv."""
+    writes them anew from its episodes.csv; so does ``report_only`` for an unfinished one (of
+    the episodes it has, ``episodes_planned`` beside them), running none."""
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     csv_path = out / "episodes.csv"
     done = {int(r["episode"]): r for r in read_rows(csv_path) if r.get("episode") is not None}
-    todo = [i for i in range(episodes) if i not in done]
+    todo = [] if report_only else [i for i in range(episodes) if i not in done]
     rows = dict(done)
 
     def record(row: dict) -> None:
@@ -187,6 +189,7 @@ def run_campaign(
 
     final_rows = [rows[i] for i in sorted(rows) if i < episodes]
     summary = summarise(final_rows)
+    summary["episodes_planned"] = episodes
     summary["throughput"] = throughput(
         [rows[i] for i in todo], time.perf_counter() - started, workers, ray_address
     )
