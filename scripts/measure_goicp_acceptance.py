@@ -1,7 +1,8 @@
 """Measure how well the model fits the cloud under GO-ICP registrations that pass verification
 (5.1)-(5.2), right ones and wrong ones, to choose the fit thresholds of ``VerificationConfig``
 (``min_fitness``, ``max_inlier_rmse_m``, ``min_extent_fraction``, ``min_point_fraction``;
-README: GO-ICP acceptance).
+README: GO-ICP acceptance), and the registered station's height and tilt off the floor
+(``floor_margin_m``, ``floor_tilt_deg``; in the CSV, with these checks off too).
 
 Every cloud goes through ``estimate_initial_pose`` as the robot runs it (its attempts, retries
 after flips), with the fit thresholds off: the registration it returns is the one verification
@@ -83,6 +84,8 @@ FIELDS = [
     "extent_fraction",
     "point_fraction",
     "inlier_distance_m",
+    "height_m",
+    "tilt_deg",
     "attempts",
     "rejected_flips",
     "estimated_runtime_s",
@@ -146,6 +149,8 @@ def register(pipeline: PosePipeline, points_W, X_WO, seed: int, sampling=None) -
             extent_fraction=init.fit.extent_fraction,
             point_fraction=init.fit.point_fraction,
             inlier_distance_m=init.fit.inlier_distance_m,
+            height_m=float(init.X_WS[2, 3]),
+            tilt_deg=float(np.degrees(np.arccos(np.clip(init.X_WS[2, 2], -1.0, 1.0)))),
         )
     return row
 
@@ -424,6 +429,8 @@ def main(argv=None) -> int:
         max_inlier_rmse_m=math.inf,
         min_extent_fraction=0.0,
         min_point_fraction=0.0,
+        floor_margin_m=math.inf,
+        floor_tilt_deg=math.inf,
     )
     pipeline = PosePipeline(scenario)
     sources = [generated_rows(pipeline, _range(args.seeds), _range(args.other_seeds))]

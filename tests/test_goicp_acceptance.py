@@ -22,7 +22,7 @@ from drake_dock.config.perception import (
 from drake_dock.perception import goicp
 from drake_dock.perception import synthetic_views as sv
 from drake_dock.perception.gicp import station_registration_cloud
-from drake_dock.perception.pose_verification import check_fit, estimate_initial_pose
+from drake_dock.perception.pose_verification import check_fit, estimate_initial_pose, off_the_floor
 from drake_dock.perception.preprocess import StationCloud
 from drake_dock.station.model_cloud import station_model_cloud
 from drake_dock.systems.goicp_initializer import GoIcpInitializer, initial_pose_of_cloud
@@ -234,3 +234,18 @@ def test_a_noisy_cloud_is_judged_with_an_inlier_distance_grown_to_its_noise():
     strict = dataclasses.replace(config, max_inlier_rmse_m=0.001)
     rejected = check_fit(data_W, X_WS, camera_W, tree, strict, noise_sigma_m=0.03)
     assert "max_inlier_rmse_m 1.5 mm" in rejected.reason
+
+
+def test_a_pose_off_the_floor_is_named():
+    """The station stands on the floor: 13 cm up and tilted 6.6 deg about x (envelope episode
+    6's polished wall strip) fails both, 3 cm and 2 deg pass."""
+    from scipy.spatial.transform import Rotation
+
+    X = np.eye(4)
+    X[:3, :3] = Rotation.from_euler("xz", [6.6, 40.0], degrees=True).as_matrix()
+    X[:3, 3] = [3.2, 2.5, 0.133]
+    why = off_the_floor(X)
+    assert "13.3 cm off the floor" in why and "tilted 6.6 deg" in why
+    X[:3, :3] = Rotation.from_euler("yz", [2.0, -100.0], degrees=True).as_matrix()
+    X[2, 3] = -0.03
+    assert off_the_floor(X) == ""

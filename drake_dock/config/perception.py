@@ -187,6 +187,14 @@ class VerificationConfig:
     # world's stereo frames at 1.2-3.5 m: right registrations >= 0.60, near ones (within 5 cm,
     # 10 deg) >= 0.52, registrations of clouds that are not the station 0.37 and 0.46.
     min_point_fraction: float = 0.5
+    # With GO-ICP's planar prior (the station and the robot on one floor, z = 0) the accepted
+    # pose must stand on that floor: its origin within floor_margin_m of z = 0 and its z axis
+    # within floor_tilt_deg of the map's up; else it is rejected like a pose that fails
+    # verification. The prior bounds the search, not the polish ICP after it, which is free in
+    # 6-DOF: a strip of wall 4 m out (93 points, 7.7 cm of depth noise) was polished into a
+    # station 13 cm above the floor, tilted 6.6 deg, and fitted (envelope episode 6).
+    floor_margin_m: float = 0.05
+    floor_tilt_deg: float = 5.0
 
 
 @dataclass

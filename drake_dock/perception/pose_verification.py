@@ -68,6 +68,22 @@ def verify_station_pose(
     return VerificationResult(not reasons, alpha_x, alpha_z, "; ".join(reasons))
 
 
+def off_the_floor(X_WS: np.ndarray, config: VerificationConfig | None = None) -> str:
+    """Why the station pose X_WS (4x4) does not stand on the floor z = 0 (its origin more than
+    ``floor_margin_m`` above or below it, its z axis more than ``floor_tilt_deg`` from the map's
+    up), or "" when it does."""
+    config = config or VerificationConfig()
+    X_WS = np.asarray(X_WS, dtype=float)
+    height = float(X_WS[2, 3])
+    tilt = _angle_deg(X_WS[:3, 2], np.array([0.0, 0.0, 1.0]))
+    reasons = []
+    if abs(height) > config.floor_margin_m:
+        reasons.append(f"{100 * height:.1f} cm off the floor")
+    if tilt > config.floor_tilt_deg:
+        reasons.append(f"tilted {tilt:.1f} deg from the floor's up")
+    return ", ".join(reasons)
+
+
 @dataclass
 class FitCheck:
     """Outcome of :func:`check_fit`."""
@@ -234,7 +250,8 @@ def estimate_initial_pose(
     :func:`check_fit`, with retries.
 
     The first attempt searches the configured domain (full SO(3), or the planar prior). A
-    solution that fails verification is counted as a rejected flip and GO-ICP is run again on a
+    solution that fails verification (or, with the planar prior, does not stand on the floor:
+    :func:`off_the_floor`) is counted as a rejected flip and GO-ICP is run again on a
     fresh data subsample, searching only the rotations that can pass (the station facing the
     camera, upright: :func:`facing_rotation_domain`), up to ``max_attempts`` in all. A verified
     solution that does not fit is counted as a rejected fit and run again on a fresh subsample
@@ -281,6 +298,9 @@ def estimate_initial_pose(
             break
         X_WS = np.linalg.inv(result.transform)
         check = verify_station_pose(X_WS[:3, :3], X_WO[:3, :3], verification_config)
+        floor = off_the_floor(X_WS, verification_config) if goicp_config.planar_prior else ""
+        if check.valid and floor:
+            check = dataclasses.replace(check, valid=False, reason=f"not on the floor ({floor})")
         if not check.valid:
             flips += 1
             failures.append(f"failed verification ({check.reason})")
