@@ -5,6 +5,7 @@ import math
 import textwrap
 
 import pytest
+from cli_process import run_cli
 from pydrake.common.yaml import yaml_dump_typed
 
 from drake_dock.config.scenario import load_scenario
@@ -211,27 +212,17 @@ def test_episode_processes_end_with_a_killed_campaign(tmp_path):
 
 
 def test_report_only_without_episodes_is_a_one_line_error(tmp_path):
-    import subprocess
-    import sys
-
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "drake_dock.cli",
-            "campaign",
-            "--scenario",
-            "diagrams/sim.yaml",
-            "--episodes",
-            "5",
-            "--report-only",
-            "--out",
-            str(tmp_path / "none"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    missing = tmp_path / "none"
+    result = run_cli(
+        "campaign",
+        "--scenario",
+        "diagrams/sim.yaml",
+        "--episodes",
+        "5",
+        "--report-only",
+        "--out",
+        str(missing),
     )
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
-    assert "no episodes.csv" in result.stderr and str(tmp_path / "none") in result.stderr
+    assert "no episodes.csv" in result.stderr and str(missing) in result.stderr

@@ -1,10 +1,8 @@
 """Scenario files: contract keys load, bad files give one-line errors naming key and file."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
+from cli_process import run_cli
 
 from drake_dock.config.scenario import ScenarioError, draw_initial_pose, load_scenario
 from drake_dock.util.paths import DIAGRAMS_DIR
@@ -73,21 +71,7 @@ def test_randomized_start_is_drawn_within_the_ranges():
 def test_cli_reports_a_bad_scenario_in_one_line_without_traceback(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("noise: {sigma: 1}\n")
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "drake_dock.cli",
-            "view",
-            "--scenario",
-            str(path),
-            "--out",
-            str(tmp_path / "out"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    result = run_cli("view", "--scenario", str(path), "--out", str(tmp_path / "out"))
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "noise.sigma" in result.stderr and str(path) in result.stderr
