@@ -4,6 +4,7 @@ with distractors, blur, occlusion and dim light, and real VTK renders of the sta
 import cv2
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
 
 from drake_dock.config.features import BlobDetectorConfig
 from drake_dock.config.scenario import CameraParams, Scenario
@@ -47,6 +48,20 @@ def test_ordering_is_never_wrong_over_200_random_poses():
     assert wrong == 0
     assert missing <= 10  # of 800 features (a fiducial merged into dark texture may drop out)
     assert np.sqrt(np.mean(np.square(errors))) < 0.3
+
+
+def test_a_camera_mounted_4_mm_off_its_height_keeps_all_four_near_the_seat():
+    """The layout fit assumes the camera's nominal height; a mount 4 mm off shifts the image by
+    7 px at 0.3 m, more than the fit's fixed residual. Its tolerance grows with 1/depth (the
+    height tolerance), so all four stay matched, in order, from 0.3 to 0.5 m."""
+    rng = np.random.default_rng(36)
+    X_WS_low = RigidTransform(X_WS.rotation(), X_WS.translation() + [0.0, 0.0, -0.004])
+    for _ in range(6):
+        pose = in_view_pose(rng, distance=(0.3, 0.5), lateral=(-0.03, 0.03), yaw=(-0.05, 0.05))
+        frame = render_synthetic(pose, X_WS_low, K, rng=rng, with_depth=False)
+        match = detect(frame.color)
+        assert np.all(match.valid), match.valid
+        np.testing.assert_allclose(match.s_px, frame.s_true_px, atol=1.0)
 
 
 def test_distractor_disks_are_rejected():

@@ -54,8 +54,13 @@ class BlobDetectorConfig:
     min_contrast: float = 25.0
     # At most this many candidates (best shaped first) enter the correspondence search.
     max_candidates: int = 8
-    # Layout fit: maximum RMS reprojection error of an accepted correspondence [px].
+    # Layout fit: maximum RMS reprojection error of an accepted correspondence [px], plus the
+    # image shift of layout_height_tolerance_m [m] at the fit's median depth: the fit assumes
+    # the camera at its nominal height, and a mount 3 mm off shifts the image by 5 px at 0.3 m
+    # (fx 500 px), so near the seat the four-fiducial fit failed its 4 px and a three-fiducial
+    # subset won (envelope episode 36: DOCK with one fiducial dropped, 1 cm off, timed out).
     max_layout_residual_px: float = 4.0
+    layout_height_tolerance_m: float = 0.005
     # Layout fit: only try assignments whose blobs run left to right in the order of the
     # fiducials along the face (exact for the upright camera the fit assumes; 6-24x fewer fits).
     upright_order_prior: bool = True

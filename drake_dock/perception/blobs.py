@@ -449,11 +449,14 @@ def match_by_layout(
         )
         rms[bad_size] = np.inf
         best = int(np.argmin(rms))
-        if not rms[best] <= threshold:
+        # The camera height's tolerance at this fit's depth, in normalised image units.
+        depth = max(float(np.median(Z[best])), 0.05)
+        allowed = threshold + config.layout_height_tolerance_m / depth
+        if not rms[best] <= allowed:
             continue
         conflict = _conflicts(cand[best], fid[best], cand, fid)
         runner_up = float(np.min(rms[conflict])) if np.any(conflict) else np.inf
-        if runner_up <= max(config.ambiguity_ratio * rms[best], threshold):
+        if runner_up <= max(config.ambiguity_ratio * rms[best], allowed):
             return result  # ambiguous: a missing ordering is better than a wrong one
         result.candidate_index[fid[best]] = cand[best]
         result.valid[fid[best]] = True
