@@ -576,8 +576,7 @@ def _refine_open3d(data, model: GicpModel, X_init, config: GicpConfig, round_: R
 def upright_X_SW(X_SW: np.ndarray) -> np.ndarray:
     """The X_SW of an upright station (on the floor, rotated about z only) with the planar part
     (x, y, yaw of the projected x axis) of the station pose X_WS = X_SW^-1."""
-    planar = frames.planar_from_pose(RigidTransform(np.linalg.inv(X_SW)))
-    return frames.pose_from_planar(*planar).inverse().GetAsMatrix4()
+    return frames.upright_pose(RigidTransform(np.linalg.inv(X_SW))).inverse().GetAsMatrix4()
 
 
 def _refine_planar(data, model: GicpModel, X_init, config: GicpConfig, round_: Round):

@@ -155,8 +155,7 @@ class BlobDetector(LeafSystem):
         if X_WS is None:
             return None, None
         x = self._state.Eval(context)
-        X_WS_upright = frames.pose_from_planar(*frames.planar_from_pose(X_WS))
-        s_pred, Z_pred = features.project_fiducials(x[:3], X_WS_upright, self._K)
+        s_pred, Z_pred = features.project_fiducials(x[:3], frames.upright_pose(X_WS), self._K)
         if not np.all(Z_pred > 0):
             return None, None
         return s_pred, Z_pred

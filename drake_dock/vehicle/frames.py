@@ -48,6 +48,11 @@ def planar_from_pose(X: RigidTransform) -> np.ndarray:
     return np.array([X.translation()[0], X.translation()[1], np.arctan2(R[1, 0], R[0, 0])])
 
 
+def upright_pose(X: RigidTransform) -> RigidTransform:
+    """The pose on the floor (z = 0, rotated about z only) with the planar part of ``X``."""
+    return pose_from_planar(*planar_from_pose(X))
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]x, the cross-product matrix."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
