@@ -7,8 +7,10 @@ diagrams/sim.yaml), preprocessed as in the loop. Each variant (GICP settings ove
 tracks every sequence as the tracker does: the first refinement from a start 6 mm off, then
 tracking updates from the last result, blended with the tracker's smoothing. Printed per range
 and variant: the median filtered position error of each sequence (after its first 5 updates),
-the worst one, the median attitude error per sequence, and the median CPU time of a tracking
-update (``time.process_time``: less sensitive to a busy machine than wall time, not immune).
+the worst one, the median attitude error per sequence, and the median and mean CPU time of a
+tracking update (``time.process_time``: less sensitive to a busy machine than wall time, not
+immune; the mean includes the updates that build a visible model). A variant may change the
+model (``model_spacing_m``, ``covariance_neighbours``).
 
     python scripts/measure_gicp_tracking.py
     python scripts/measure_gicp_tracking.py \
@@ -97,10 +99,11 @@ def main(argv=None) -> int:
             position = " ".join(f"{1e3 * np.median(e[:, 0]):5.1f}" for e, _ in runs)
             attitude = " ".join(f"{np.median(e[:, 1]):4.2f}" for e, _ in runs)
             worst = max(1e3 * e[:, 0].max() for e, _ in runs)
-            cpu = 1e3 * np.median(np.concatenate([c for _, c in runs]))
+            cpu = 1e3 * np.concatenate([c for _, c in runs])
             print(
                 f"{distance:.1f} m {name:12s} position {position} mm (worst {worst:5.1f}),"
-                f" attitude {attitude} deg | CPU {cpu:5.1f} ms per tracking update",
+                f" attitude {attitude} deg | CPU {np.median(cpu):5.1f} ms per tracking update"
+                f" (mean {np.mean(cpu):5.1f})",
                 flush=True,
             )
     return 0

@@ -106,9 +106,11 @@ class PosePipeline:
         self.dt = cached_distance_transform(self.model, g.dt_grid_size, g.dt_extent_factor)
 
         warm_up()
-        self.gicp_model = station_gicp_model(
-            self.config.gicp.model_spacing_m, self.config.gicp.covariance_neighbours
+        self._gicp_model_key = (
+            self.config.gicp.model_spacing_m,
+            self.config.gicp.covariance_neighbours,
         )
+        self.gicp_model = station_gicp_model(*self._gicp_model_key)
 
     def preprocess(self, depth, X_WO, seed=0):
 
@@ -130,6 +132,11 @@ class PosePipeline:
     def refine(self, cloud, X_WS, tracking=False):
         """GICP from X_WS; ``tracking``: X_WS is the previous GICP result (gicp.refine)."""
 
+        g = self.config.gicp
+        if (g.model_spacing_m, g.covariance_neighbours) != self._gicp_model_key:
+            # A changed configuration (a measurement's variant) gets its own model.
+            self._gicp_model_key = (g.model_spacing_m, g.covariance_neighbours)
+            self.gicp_model = station_gicp_model(*self._gicp_model_key)
         result = refine(
             cloud.tracking_points_W,
             self.gicp_model,
