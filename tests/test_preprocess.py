@@ -36,6 +36,29 @@ def test_back_projection_inverts_the_pinhole_model():
     assert len(pp.depth_to_points_O(depth, K, stride=2)) == 2
 
 
+@pytest.mark.parametrize("leaf", [0.012, 0.006, 0.05])
+def test_voxel_grid_matches_open3d(leaf):
+    """The voxel centroids are Open3D's voxel_down_sample's (any order), for clustered points
+    with negative coordinates, duplicates and a single far point."""
+    import open3d as o3d
+
+    rng = np.random.default_rng(3)
+    points = np.vstack(
+        [
+            rng.normal([-1.5, 2.0, 0.3], 0.2, size=(4000, 3)),
+            rng.uniform(-0.05, 0.05, size=(500, 3)),
+            np.repeat([[0.25, -0.25, 0.125]], 7, axis=0),
+            [[30.0, -40.0, 5.0]],
+        ]
+    )
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    expected = np.asarray(cloud.voxel_down_sample(leaf).points)
+    got = pp.voxel_downsample(points, leaf)
+    assert got.shape == expected.shape
+    np.testing.assert_allclose(got[np.lexsort(got.T)], expected[np.lexsort(expected.T)], atol=1e-12)
+    assert len(pp.voxel_downsample(points[:0], leaf)) == 0
+
+
 def test_plane_orientation_constraint():
     assert pp.classify_plane([0, 0, 1], 10) == "floor"
     assert pp.classify_plane([0, 0.05, -1], 10) == "floor"
