@@ -104,10 +104,14 @@ def test_campaign_resumes_and_records_crashes(tiny_yaml, tmp_path, monkeypatch):
     assert [r["episode"] for r in rows] == [0, 1]
     assert rows[1]["success"] is False and rows[1]["abort_reason"] == "crashed"
     assert rows[1]["error"]
-    # Resume to 4 episodes: only 2 and 3 run again.
+    # Resume to 4 episodes: only 2 and 3 run again; the progress starts at the 2 it has.
     calls.clear()
-    summary = run_campaign(tiny_yaml, episodes=4, out=out, workers=1)
+    progress = []
+    summary = run_campaign(
+        tiny_yaml, episodes=4, out=out, workers=1, progress=lambda *a: progress.append(a)
+    )
     assert calls == [2, 3]
+    assert progress == [(2, 4), (3, 4), (4, 4)]
     assert summary["episodes"] == 4 and summary["success_rate"] == 0.75
     assert summary["docking_duration_s"] == 22.0
     # This run's pace: the two episodes it ran, not the resumed ones.

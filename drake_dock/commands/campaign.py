@@ -46,8 +46,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--report-only: no episodes.csv in {args.out}")
     base_seed = scenario.seed if args.seed is None else args.seed
     with tqdm(total=args.episodes, unit="episode", desc="campaign") as bar:
+        resumed = []
 
         def progress(done, total):
+            if not resumed:  # the first call: the episodes a resumed campaign already has
+                resumed.append(done)
+                bar.initial = done  # the pace counts the episodes this run finishes
             bar.n = done
             bar.refresh()
 

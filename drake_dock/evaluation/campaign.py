@@ -170,6 +170,8 @@ def run_campaign(
         if progress:
             progress(len(rows), episodes)
 
+    if progress:
+        progress(len(rows), episodes)  # a resumed campaign starts at the episodes it has
     if ray_address is not None:
         _run_with_ray(scenario_yaml, todo, base_seed, mode, workers, ray_address, record)
     elif workers <= 1:
