@@ -2,7 +2,8 @@
 (5.1)-(5.2), right ones and wrong ones, to choose the fit thresholds of ``VerificationConfig``
 (``min_fitness``, ``max_inlier_rmse_m``, ``min_extent_fraction``, ``min_point_fraction``;
 README: GO-ICP acceptance), and the registered station's height and tilt off the floor
-(``floor_margin_m``, ``floor_tilt_deg``; in the CSV, with these checks off too).
+(``floor_margin_m``, ``floor_tilt_deg``: GO-ICP's pose before it is stood on the floor; in the
+CSV, with these checks off too).
 
 Every cloud goes through ``estimate_initial_pose`` as the robot runs it (its attempts, retries
 after flips), with the fit thresholds off: the registration it returns is the one verification
@@ -53,7 +54,11 @@ from drake_dock.config.perception import VerificationConfig
 from drake_dock.config.scenario import load_scenario
 from drake_dock.evaluation.pose_experiment import PosePipeline, pose_errors, robot_pose_W
 from drake_dock.perception import synthetic_views as sv
-from drake_dock.perception.pose_verification import fit_failures
+from drake_dock.perception.pose_verification import (
+    fit_failures,
+    tilt_from_up_deg,
+    turned_upright,
+)
 from drake_dock.sim.rendering import RgbdRenderer
 from drake_dock.sim.stereo_depth import depth_noise_model
 from drake_dock.sim.world import episode_world
@@ -149,9 +154,13 @@ def register(pipeline: PosePipeline, points_W, X_WO, seed: int, sampling=None) -
             extent_fraction=init.fit.extent_fraction,
             point_fraction=init.fit.point_fraction,
             inlier_distance_m=init.fit.inlier_distance_m,
-            height_m=float(init.X_WS[2, 3]),
-            tilt_deg=float(np.degrees(np.arccos(np.clip(init.X_WS[2, 2], -1.0, 1.0)))),
         )
+    if init.X_WS is not None and init.goicp is not None:
+        # GO-ICP's own pose, before it is stood on the floor (planar prior): its tilt, and the
+        # height of its origin turned upright about the cloud's centroid.
+        polished = np.linalg.inv(init.goicp.transform)
+        upright = turned_upright(polished, np.asarray(points_W, dtype=float).mean(axis=0))
+        row.update(height_m=float(upright[2, 3]), tilt_deg=tilt_from_up_deg(polished))
     return row
 
 

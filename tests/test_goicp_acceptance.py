@@ -22,7 +22,11 @@ from drake_dock.config.perception import (
 from drake_dock.perception import goicp
 from drake_dock.perception import synthetic_views as sv
 from drake_dock.perception.gicp import station_registration_cloud
-from drake_dock.perception.pose_verification import check_fit, estimate_initial_pose, off_the_floor
+from drake_dock.perception.pose_verification import (
+    check_fit,
+    estimate_initial_pose,
+    stand_on_floor,
+)
 from drake_dock.perception.preprocess import StationCloud
 from drake_dock.station.model_cloud import station_model_cloud
 from drake_dock.systems.goicp_initializer import GoIcpInitializer, initial_pose_of_cloud
@@ -236,16 +240,32 @@ def test_a_noisy_cloud_is_judged_with_an_inlier_distance_grown_to_its_noise():
     assert "max_inlier_rmse_m 1.5 mm" in rejected.reason
 
 
-def test_a_pose_off_the_floor_is_named():
-    """The station stands on the floor: 13 cm up and tilted 6.6 deg about x (envelope episode
-    6's polished wall strip) fails both, 3 cm and 2 deg pass."""
+def test_a_tilted_registration_is_stood_on_the_floor():
+    """The polish's tilt is undone about the cloud's centroid: the station 10 deg off upright,
+    pivoted about the middle of its face, comes back to the true upright pose on the floor. 13 cm
+    up (envelope episode 6's polished wall strip) it is rejected, and so is a 25 deg tilt."""
     from scipy.spatial.transform import Rotation
 
-    X = np.eye(4)
-    X[:3, :3] = Rotation.from_euler("xz", [6.6, 40.0], degrees=True).as_matrix()
-    X[:3, 3] = [3.2, 2.5, 0.133]
-    why = off_the_floor(X)
-    assert "13.3 cm off the floor" in why and "tilted 6.6 deg" in why
-    X[:3, :3] = Rotation.from_euler("yz", [2.0, -100.0], degrees=True).as_matrix()
-    X[2, 3] = -0.03
-    assert off_the_floor(X) == ""
+    X_true = np.eye(4)
+    X_true[:3, :3] = Rotation.from_euler("z", 40.0, degrees=True).as_matrix()
+    X_true[:3, 3] = [3.2, 2.5, 0.0]
+    centre = X_true[:3, :3] @ [0.07, 0.05, 0.4] + X_true[:3, 3]
+
+    def tilted(X, angle_deg, axis, about=centre):
+        pivot = np.eye(4)
+        pivot[:3, :3] = Rotation.from_rotvec(np.radians(angle_deg) * np.asarray(axis)).as_matrix()
+        pivot[:3, 3] = about - pivot[:3, :3] @ about
+        return pivot @ X
+
+    X = tilted(X_true, 10.0, [0.6, 0.8, 0.0])
+    assert np.linalg.norm(X[:2, 3] - X_true[:2, 3]) > 0.05  # the tilt moved the origin 7 cm
+    stood, why = stand_on_floor(X, centre)
+    assert why == ""
+    np.testing.assert_allclose(stood, X_true, atol=1e-9)
+    high = X_true.copy()
+    high[2, 3] = 0.133
+    up = centre + [0.0, 0.0, 0.133]
+    _, why = stand_on_floor(tilted(high, 6.6, [1.0, 0.0, 0.0], up), up)
+    assert "13.3 cm off the floor" in why
+    _, why = stand_on_floor(tilted(X_true, 25.0, [0.0, 1.0, 0.0]), centre)
+    assert "tilted 25.0 deg" in why

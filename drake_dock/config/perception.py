@@ -188,13 +188,18 @@ class VerificationConfig:
     # 10 deg) >= 0.52, registrations of clouds that are not the station 0.37 and 0.46.
     min_point_fraction: float = 0.5
     # With GO-ICP's planar prior (the station and the robot on one floor, z = 0) the accepted
-    # pose must stand on that floor: its origin within floor_margin_m of z = 0 and its z axis
-    # within floor_tilt_deg of the map's up; else it is rejected like a pose that fails
-    # verification. The prior bounds the search, not the polish ICP after it, which is free in
-    # 6-DOF: a strip of wall 4 m out (93 points, 7.7 cm of depth noise) was polished into a
-    # station 13 cm above the floor, tilted 6.6 deg, and fitted (envelope episode 6).
+    # pose is stood on that floor (pose_verification.stand_on_floor): turned upright about the
+    # cloud's centroid and put at z = 0. The prior bounds the search, not the polish ICP after
+    # it, which is free in 6-DOF. It is rejected like a pose that fails verification if the
+    # polish tilted it by more than floor_tilt_deg or if, upright, its origin is more than
+    # floor_margin_m off z = 0: a strip of wall 4 m out (93 points, 7.7 cm of depth noise) was
+    # polished into a station 13 cm above the floor and fitted (envelope episode 6). Tilts
+    # measured (scripts/measure_goicp_acceptance.py): right and near registrations of the lab at
+    # 2-3.5 m within 4.6 deg, two at 2.8 m 10 deg (their only error: upright they are right),
+    # right ones at 3.7 m 5-15 deg (episode 96, rejected by a 5 deg bound until the station was
+    # never found).
     floor_margin_m: float = 0.05
-    floor_tilt_deg: float = 5.0
+    floor_tilt_deg: float = 20.0
 
 
 @dataclass

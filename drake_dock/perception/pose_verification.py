@@ -28,12 +28,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RotationMatrix
 from scipy.spatial import cKDTree
 
 from drake_dock.config.perception import GicpConfig, GoIcpConfig, VerificationConfig
 from drake_dock.perception import goicp
 from drake_dock.perception.expected_cloud import expected_station_cloud
 from drake_dock.perception.preprocess import CloudSampling
+from drake_dock.vehicle.frames import upright_pose
 
 
 @dataclass
@@ -68,20 +71,50 @@ def verify_station_pose(
     return VerificationResult(not reasons, alpha_x, alpha_z, "; ".join(reasons))
 
 
-def off_the_floor(X_WS: np.ndarray, config: VerificationConfig | None = None) -> str:
-    """Why the station pose X_WS (4x4) does not stand on the floor z = 0 (its origin more than
-    ``floor_margin_m`` above or below it, its z axis more than ``floor_tilt_deg`` from the map's
-    up), or "" when it does."""
+def stand_on_floor(
+    X_WS: np.ndarray, centre_W: np.ndarray, config: VerificationConfig | None = None
+) -> tuple[np.ndarray, str]:
+    """(the station pose X_WS (4x4) stood on the floor z = 0, "") or (X_WS, why it cannot be).
+
+    With GO-ICP's planar prior the station stands upright on the floor the robot floats on; the
+    prior bounds the search's tilt, not the polish ICP after it, which on a far, noisy cloud
+    tilts a right registration by 5-15 deg (envelope episode 96 at 3.7 m, 6-7 cm of depth
+    noise), pivoting it about the points it fits. So the pose is turned upright about
+    ``centre_W`` (the cloud's centroid: what it fitted stays in place) and then moved onto the
+    floor (x, y, yaw kept, z = 0). It cannot be when the polish tilted it more than
+    ``floor_tilt_deg`` or when, upright, its origin is more than ``floor_margin_m`` above or
+    below the floor: a strip of wall 4 m out polished into a station 13 cm up (episode 6)."""
     config = config or VerificationConfig()
     X_WS = np.asarray(X_WS, dtype=float)
-    height = float(X_WS[2, 3])
-    tilt = _angle_deg(X_WS[:3, 2], np.array([0.0, 0.0, 1.0]))
-    reasons = []
-    if abs(height) > config.floor_margin_m:
-        reasons.append(f"{100 * height:.1f} cm off the floor")
+    tilt = tilt_from_up_deg(X_WS)
     if tilt > config.floor_tilt_deg:
-        reasons.append(f"tilted {tilt:.1f} deg from the floor's up")
-    return ", ".join(reasons)
+        return X_WS, f"tilted {tilt:.1f} deg from the floor's up"
+    upright = turned_upright(X_WS, centre_W)
+    height = float(upright[2, 3])
+    if abs(height) > config.floor_margin_m:
+        return X_WS, f"{100 * height:.1f} cm off the floor"
+    return upright_pose(RigidTransform(upright)).GetAsMatrix4(), ""
+
+
+def tilt_from_up_deg(X_WS: np.ndarray) -> float:
+    """Angle between the pose's z axis and the map's up [deg]."""
+    return _angle_deg(np.asarray(X_WS, dtype=float)[:3, 2], np.array([0.0, 0.0, 1.0]))
+
+
+def turned_upright(X_WS: np.ndarray, centre_W: np.ndarray) -> np.ndarray:
+    """X_WS (4x4) turned about the point ``centre_W`` by the least rotation that makes its z
+    axis the map's up."""
+    X_WS = np.asarray(X_WS, dtype=float)
+    axis = np.cross(X_WS[:3, 2], [0.0, 0.0, 1.0])
+    R_fix = np.eye(3)
+    if np.linalg.norm(axis) > 1e-12:
+        angle = math.radians(tilt_from_up_deg(X_WS))
+        R_fix = RotationMatrix(AngleAxis(angle, axis / np.linalg.norm(axis))).matrix()
+    centre = np.asarray(centre_W, dtype=float).reshape(3)
+    upright = np.eye(4)
+    upright[:3, :3] = R_fix @ X_WS[:3, :3]
+    upright[:3, 3] = centre + R_fix @ (X_WS[:3, 3] - centre)
+    return upright
 
 
 @dataclass
@@ -249,11 +282,12 @@ def estimate_initial_pose(
     """GO-ICP (Algorithm 1) on the station cloud, verified by (5.1)-(5.2) and
     :func:`check_fit`, with retries.
 
-    The first attempt searches the configured domain (full SO(3), or the planar prior). A
-    solution that fails verification (or, with the planar prior, does not stand on the floor:
-    :func:`off_the_floor`) is counted as a rejected flip and GO-ICP is run again on a
-    fresh data subsample, searching only the rotations that can pass (the station facing the
-    camera, upright: :func:`facing_rotation_domain`), up to ``max_attempts`` in all. A verified
+    The first attempt searches the configured domain (full SO(3), or the planar prior; then the
+    solution is stood on the floor, :func:`stand_on_floor`). A solution that fails verification
+    (or, with the planar prior, cannot stand on the floor) is counted as a rejected flip and
+    GO-ICP is run again on a fresh data subsample, searching only the rotations that can pass
+    (the station facing the camera, upright: :func:`facing_rotation_domain`), up to
+    ``max_attempts`` in all. A verified
     solution that does not fit is counted as a rejected fit and run again on a fresh subsample
     in the same domain. A search that stopped before it closed its gap (its node budget or a
     time limit) is not a solution: it is run again the same way, on a fresh subsample.
@@ -297,8 +331,10 @@ def estimate_initial_pose(
             failures.append(f"did not converge ({result.stop_reason})")
             break
         X_WS = np.linalg.inv(result.transform)
+        floor = ""
+        if goicp_config.planar_prior:
+            X_WS, floor = stand_on_floor(X_WS, points_W.mean(axis=0), verification_config)
         check = verify_station_pose(X_WS[:3, :3], X_WO[:3, :3], verification_config)
-        floor = off_the_floor(X_WS, verification_config) if goicp_config.planar_prior else ""
         if check.valid and floor:
             check = dataclasses.replace(check, valid=False, reason=f"not on the floor ({floor})")
         if not check.valid:
