@@ -54,7 +54,12 @@ def plot_campaign(rows: list[dict], out: Path, station_xy_yaw=(0.0, 0.0, 0.0)) -
     attempts = [int(r["attempts"]) for r in rows if isinstance(r.get("attempts"), int | float)]
     ax = axes[1, 0]
     if attempts:
-        ax.hist(attempts, bins=np.arange(0.5, max(attempts) + 1.5), color="tab:blue", rwidth=0.8)
+        counts, _, _ = ax.hist(
+            attempts, bins=np.arange(0.5, max(attempts) + 1.5), color="tab:blue", rwidth=0.8
+        )
+        ax.set_xticks(range(1, max(attempts) + 1))
+        for attempt, count in zip(range(1, max(attempts) + 1), counts, strict=True):
+            ax.annotate(f"{int(count)}", (attempt, count), ha="center", va="bottom")
     ax.set(xlabel="attempts", ylabel="episodes", title="Attempts per episode")
     ax = axes[1, 1]
     docked = [r for r in rows if row_outcome(r) in ("docked", "docked_after_retry")]
