@@ -228,12 +228,14 @@ def test_goicp_flip_returns_the_twin_once_and_the_tracker_rejects_it():
         seen.setdefault(initial.initialization_id, initial.X_WS.GetAsMatrix4())
         estimate = _read(simulator, tracker, "station_pose_estimate")
         if estimate.lost:
-            seen.setdefault("lost", t)
+            seen.setdefault("lost", estimate.note)
     # The first registration: upside down about the face normal, same place on the floor.
     flipped, second = seen[1], seen[2]
     assert flipped[2, 2] == pytest.approx(-1.0, abs=0.02)
     np.testing.assert_allclose(planar_from_pose(RigidTransform(flipped)), [0, 0, 0], atol=0.02)
-    assert "lost" in seen  # the tracker's fitness gate rejects the twin ...
+    # The tracker rejects the twin (its tilt gate; its fitness gate did before the preprocessor's
+    # point order changed: the twin's fitness 0.63 against 0.5) ...
+    assert seen.get("lost", "").startswith("tilted")
     assert second[2, 2] == pytest.approx(1.0, abs=0.01)  # ... and the next one is upright
     final = _read(simulator, tracker, "station_pose_estimate")
     assert final.valid and final.initialization_id == 2

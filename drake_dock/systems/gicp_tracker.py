@@ -6,8 +6,11 @@ model from the camera pose (:mod:`drake_dock.perception.gicp`). A new initial po
 :class:`~drake_dock.systems.goicp_initializer.GoIcpInitializer` is adopted once, by its id.
 
 Loss detection: an update is *bad* when the station cloud is invalid, GICP's fitness is below
-``min_fitness``, or the refined pose jumped farther than the station can move relative to the
-robot since the last good update (``max_speed_m_s``, ``max_yaw_rate_deg_s``). After
+``min_fitness``, the refined pose jumped farther than the station can move relative to the
+robot since the last good update (``max_speed_m_s``, ``max_yaw_rate_deg_s``), or it is tilted
+more than ``verification.floor_tilt_deg`` from the map's up: the station stands on the robot's
+floor, and every reader of the estimate uses its planar part only (an upside-down twin can fit
+the face well: fitness 0.63 against a gate of 0.5, the goicp_flip fault's test). After
 ``max_bad_updates`` bad updates in a row the estimate turns invalid with ``lost = True`` (a
 re-initialisation request the initializer answers). Until then the last good estimate is kept
 (valid, ageing). Good estimates are low-pass filtered in the map frame (the station is fixed
@@ -38,6 +41,7 @@ from drake_dock.perception.gicp import (
     station_registration_cloud,
 )
 from drake_dock.perception.pose_estimate import StationPoseEstimate
+from drake_dock.perception.pose_verification import tilt_from_up_deg
 from drake_dock.perception.preprocess import StationCloud
 from drake_dock.util.worker_process import WorkerProcess
 
@@ -238,6 +242,10 @@ class GicpTracker(LeafSystem):
         t = request.t
         if result.fitness < g.min_fitness:
             self._count_bad(new, f"fitness {result.fitness:.2f} < {g.min_fitness:.2f}")
+            return
+        tilt = tilt_from_up_deg(X_WS)
+        if tilt > self._config.verification.floor_tilt_deg:
+            self._count_bad(new, f"tilted {tilt:.0f} deg from the floor's up")
             return
         # The first refinement of an adopted GO-ICP pose may move it by that pose's own error
         # (several cm, several deg at range); only tracking updates must move plausibly.
