@@ -291,7 +291,7 @@ def test_planar_backend_converges_to_the_truth_and_stays_upright(model, view, of
         view=(X_WO, K),
     )
     position, angle = _errors(result.X_SW)
-    assert position < 0.005 and angle < MAX_ANGLE_DEG, (position, angle)
+    assert position < 0.005 and angle < 0.2, (position, angle)
     assert result.X_SW[2, 2] == pytest.approx(1.0) and result.X_SW[2, 3] == pytest.approx(0.0)
     assert result.fitness > 0.9
 
