@@ -80,3 +80,74 @@ def test_replay_reads_the_mcap_log(episode_mcap, tmp_path, capsys):
     assert "/camera/color" in capsys.readouterr().out
     assert json.loads(out.read_text())["topics"]["/tf"]["schema"] == "foxglove.FrameTransforms"
     assert main(["replay", str(episode_mcap), "--resimulate"]) == 2
+
+
+def _drawn_frames(monkeypatch, scenario, mcap_path):
+    """The robot poses of every colour and depth drawing of a short episode."""
+    from drake_dock.sim.rendering import RgbdRenderer
+
+    drawn = []
+
+    def counted(kind, method):
+        def draw(self, x, y, yaw, *args):
+            drawn.append((kind, x, y, yaw))
+            return method(self, x, y, yaw, *args)
+
+        return draw
+
+    for kind, name in (("color", "color_rgba"), ("color", "color_rgba_window"), ("depth", "depth")):
+        monkeypatch.setattr(RgbdRenderer, name, counted(kind, getattr(RgbdRenderer, name)))
+    run_episode(scenario, plots=False, mcap_path=mcap_path)
+    monkeypatch.undo()
+    return drawn
+
+
+def test_recording_draws_no_frame_the_autonomy_does_not(monkeypatch, tmp_path):
+    """The recorder takes frames the blob detector and the preprocessor read anyway: the
+    camera draws the same frames, once each, with and without the MCAP log (the pipelined
+    realistic perception, 30 Hz camera with latency: most frames are read by nobody)."""
+    from drake_dock.config.scenario import load_scenario
+
+    scenario = load_scenario("diagrams/sim.yaml")
+    scenario.camera = CameraParams(
+        width=160, height=120, fx=125.0, fy=125.0, cx=80.0, cy=60.0, latency_s=0.06
+    )
+    scenario.max_duration_s = 1.5
+    prepared, _ = prepare_scenario(scenario)
+    without = _drawn_frames(monkeypatch, prepared, None)
+    path = tmp_path / "episode.mcap"
+    with_log = _drawn_frames(monkeypatch, prepared, path)
+    counts = {topic: row["messages"] for topic, row in read_summary(path)["topics"].items()}
+    assert counts["/camera/color"] >= 5 and counts["/camera/depth"] >= 2
+    assert len(set(with_log)) == len(with_log)  # no frame drawn twice (whole and window)
+    for kind in ("color", "depth"):
+        before = {frame for frame in without if frame[0] == kind}
+        after = [frame for frame in with_log if frame[0] == kind]
+        assert before <= set(after)
+        # At most one more: the last, taken before a read that the episode's end cut off.
+        extra = [frame for frame in after if frame not in before]
+        assert extra in ([], after[-1:]), (kind, len(extra))
+
+
+def test_the_writer_thread_keeps_order_and_reports_its_failure(tmp_path):
+    """Images are encoded on the writer's thread: messages read back in the order written,
+    and an encoding failure there surfaces in the caller's thread, naming the file."""
+    from drake_dock.util.mcap_log import FoxgloveMcapWriter
+
+    path = tmp_path / "order.mcap"
+    writer = FoxgloveMcapWriter(path)
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    for i in range(40):  # more than MAX_PENDING: the caller waits, nothing is dropped
+        writer.write_json("/control/solve_time", i, {"ms": float(i)})
+        rgb[:] = i  # the writer copied the image: changing it afterwards changes nothing
+        writer.write_color(i, rgb)
+    writer.close()
+    solve = [m["ms"] for _, _, m in read_messages(path, ["/control/solve_time"])]
+    assert solve == [float(i) for i in range(40)]
+    colours = [decode_color(m) for _, _, m in read_messages(path, ["/camera/color"])]
+    assert [int(round(float(c.mean()))) for c in colours] == list(range(40))
+
+    broken = FoxgloveMcapWriter(tmp_path / "broken.mcap")
+    broken.write_color(0, np.zeros((0, 8, 3), np.uint8))  # an empty image: OpenCV refuses it
+    with pytest.raises(RuntimeError, match="broken.mcap"):
+        broken.close()

@@ -37,6 +37,29 @@ EXPORTED_OUTPUTS = {
 }
 
 
+def pipeline_depth_frames(scenario: Scenario, oracle_station_pose: bool = False):
+    """Which depth frames the pipelined point-cloud preprocessor reads, as a function of their
+    capture time (:func:`~drake_dock.systems.rgbd_camera.frames_read_by`); None when it is not
+    pipelined or there is none (``oracle_station_pose``): then it reads when its cloud is."""
+    schedule = None if oracle_station_pose else preprocessor_schedule(scenario)
+    if schedule is None:
+        return None
+    return frames_read_by(*schedule, scenario.camera.rate_hz, scenario.camera.latency_s)
+
+
+def camera_frames_read(scenario: Scenario, oracle_station_pose: bool = False) -> dict:
+    """{"color": ..., "depth": ...}: which simulated camera frames the autonomy reads, each a
+    function of the capture time [s]: colour the blob detector's (every update), depth the
+    pipelined preprocessor's, else the blob detector's (it then reads depth at every update).
+    A recorder that takes these frames costs the camera no extra drawing."""
+    camera = scenario.camera
+    color = frames_read_by(
+        scenario.blobs.period_s, scenario.blobs.offset_s, camera.rate_hz, camera.latency_s
+    )
+    depth = pipeline_depth_frames(scenario, oracle_station_pose)
+    return {"color": color, "depth": color if depth is None else depth}
+
+
 class Autonomy(Diagram):
     """The docking autonomy of the thesis (chapter 5) as one sub-diagram.
 
@@ -86,10 +109,9 @@ class Autonomy(Diagram):
         # In simulation the detector reads the depth of the frames the point-cloud pipeline
         # draws anyway (every third of its own at 15 Hz; 10 instead of 20 depth frames a second,
         # ~9 ms each with the stereo model), and keeps each fiducial's depth in between.
-        schedule = None if (oracle_station_pose or realtime) else preprocessor_schedule(scenario)
         depth_frames = None
-        if schedule is not None:
-            depth_frames = frames_read_by(*schedule, camera.rate_hz, camera.latency_s)
+        if not realtime:
+            depth_frames = pipeline_depth_frames(scenario, oracle_station_pose)
         blobs = builder.AddNamedSystem(
             "blob_detector",
             BlobDetector(

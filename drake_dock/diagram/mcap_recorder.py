@@ -6,10 +6,18 @@ step), each signal at its own period, so the diagram itself stays as built: colo
 depth images of new frames, the robot and estimated station poses as transforms, the predicted
 path, the fiducials with their desired positions s*, phase, weights, Lyapunov values and rates,
 thrust and solve times. Ports a commander does not have (a stand-in) are left out.
+
+In simulation a recorded image costs the camera a drawing (render and noise: ~20 ms for a
+640x480 colour frame near the station) unless the autonomy reads that frame too. Given
+``frames`` (:func:`drake_dock.diagram.autonomy.camera_frames_read`) the recorder takes, once an
+image is due, the next frame the autonomy reads: it is drawn once for both (the monitor runs
+before the reader's update at that instant, and the blob detector's window is then cut from
+the whole frame).
 """
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +44,8 @@ class McapRecorder:
 
     ``wall_clock``: stamp with Unix time (hardware runs) instead of simulated time.
     ``station_truth``: also write the scenario's station pose (frame ``station``), the ground
-    truth of a simulation.
+    truth of a simulation. ``frames``: {"color" / "depth": which frames to take, a function of
+    the capture time}; without an entry, the newest frame when due.
     """
 
     def __init__(
@@ -47,6 +56,7 @@ class McapRecorder:
         wall_clock: bool = False,
         station_truth: bool = True,
         periods: McapPeriods | None = None,
+        frames: dict[str, Callable[[float], bool]] | None = None,
     ):
         self._built = built
         self.writer = FoxgloveMcapWriter(path)
@@ -54,6 +64,7 @@ class McapRecorder:
         self._wall_clock = wall_clock
         self._station_truth = station_truth
         self._periods = periods or McapPeriods()
+        self._frames = dict(frames or {})
         self._due = {"signals": 0.0, "color": 0.0, "depth": 0.0, "path": 0.0}
         self._last_frame_time = {"color": math.nan, "depth": math.nan}
         scenario = built.scenario
@@ -87,8 +98,8 @@ class McapRecorder:
         if self._advance("path", t, periods.path_s):
             self._record_path(root_context, t_ns)
         for kind in ("color", "depth"):
-            if self._advance(kind, t, getattr(periods, f"{kind}_s")):
-                self._record_image(root_context, t_ns, kind)
+            if t >= due[kind] and self._record_image(root_context, t_ns, kind):
+                self._advance(kind, t, getattr(periods, f"{kind}_s"))
 
     def _advance(self, name: str, t: float, period: float) -> bool:
         """True when ``name`` is due at ``t``; its next due time is then the next multiple of
@@ -151,13 +162,17 @@ class McapRecorder:
         if len(poses) and np.any(poses != 0):
             self.writer.write_path(t_ns, poses)
 
-    def _record_image(self, root_context, t_ns: int, kind: str) -> None:
+    def _record_image(self, root_context, t_ns: int, kind: str) -> bool:
+        """Write the frame shown if it is a new one to take; whether it was written."""
         robot = self._built.robot
         frame_time = self._value(robot, root_context, "frame_time")
         if frame_time is None or frame_time[0] < 0:
-            return
+            return False
         if frame_time[0] == self._last_frame_time[kind]:
-            return  # no new frame since the last one written
+            return False  # no new frame since the last one written
+        take = self._frames.get(kind)
+        if take is not None and not take(float(frame_time[0])):
+            return False  # a frame nobody else reads: wait for the next one that is read
         self._last_frame_time[kind] = float(frame_time[0])
         if not self._calibrated:
             self.writer.write_calibration(t_ns, self._K, *self._size)
@@ -167,6 +182,7 @@ class McapRecorder:
             self.writer.write_color(t_ns, image.data)
         else:
             self.writer.write_depth(t_ns, image.data)
+        return True
 
     def close(self) -> dict:
         """Finish the file; returns the message count per topic."""

@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from drake_dock.config.scenario import PlanarPose, Scenario, SimulationConfig, draw_initial_pose
 from drake_dock.control.supervisor_logic import AbortReason, Phase
+from drake_dock.diagram.autonomy import camera_frames_read
 from drake_dock.diagram.builder import build_diagram
 from drake_dock.diagram.mcap_recorder import McapRecorder
 from drake_dock.evaluation.metrics import EpisodeLog, compute_metrics, judged_outcome
@@ -109,7 +110,10 @@ def run_episode(
     ``mcap_path``: also record the episode there (:mod:`drake_dock.diagram.mcap_recorder`).
     """
     built = build_diagram(scenario, meshcat=meshcat, oracle_station_pose=oracle_station_pose)
-    recorder = McapRecorder(built, mcap_path) if mcap_path is not None else None
+    recorder = None
+    if mcap_path is not None:
+        frames = camera_frames_read(scenario, oracle_station_pose)
+        recorder = McapRecorder(built, mcap_path, frames=frames)
     try:
         log, metrics, station = _simulate(built, scenario, meshcat, progress, recorder)
     finally:

@@ -6,11 +6,18 @@ Image, 3D and Plot panels show them as they are (``docs/foxglove_layout.json``).
 (phase, weights, Lyapunov values and rates, thrust, solve times) are JSON messages with a JSON
 schema, which Foxglove plots field by field. Chunks are zstd-compressed.
 
+The writer encodes and writes on a thread of its own (JPEG, 16-bit depth, zstd chunks: ~8 ms per
+640x480 image pair that would otherwise hold up the simulation loop); messages keep their order
+and nothing is dropped (the caller waits when MAX_PENDING messages are queued).
+
 Times are nanoseconds: simulated time from 0 in simulated episodes, Unix time in hardware runs.
 """
 
 import json
+import queue
+import threading
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -58,6 +65,10 @@ _PROTOBUF = {
 }
 
 
+# Messages queued for the writer's thread at most (images: ~1.5 MB each).
+MAX_PENDING = 32
+
+
 def _set_time(timestamp, t_ns: int) -> None:
     timestamp.seconds, timestamp.nanos = divmod(int(t_ns), 1_000_000_000)
 
@@ -68,7 +79,10 @@ def _set_pose(pose, x: float, y: float, z: float, yaw: float) -> None:
 
 
 class FoxgloveMcapWriter:
-    """Writes one run's signals to an MCAP file (call :meth:`close` at the end)."""
+    """Writes one run's signals to an MCAP file (call :meth:`close` at the end).
+
+    ``counts`` (messages per topic) count a message when it is handed over; an error of the
+    writer's thread is raised by the next call (or :meth:`close`)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -79,6 +93,10 @@ class FoxgloveMcapWriter:
         self._channels: dict[str, int] = {}
         self.counts: Counter = Counter()
         self._closed = False
+        self._error: BaseException | None = None
+        self._pending: queue.Queue = queue.Queue(maxsize=MAX_PENDING)
+        self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
+        self._thread.start()
 
     def _channel(self, topic: str) -> int:
         if topic not in self._channels:
@@ -102,44 +120,79 @@ class FoxgloveMcapWriter:
             )
         return self._channels[topic]
 
-    def _write(self, topic: str, t_ns: int, data: bytes) -> None:
-        self._writer.add_message(
-            channel_id=self._channel(topic),
-            log_time=int(t_ns),
-            publish_time=int(t_ns),
-            data=data,
-            sequence=self.counts[topic],
-        )
+    def _drain(self) -> None:
+        """The writer's thread: encode (``data`` may be a function that returns the bytes) and
+        write each message in the order handed over, until the None that close() sends."""
+        while (item := self._pending.get()) is not None:
+            if self._error is not None:
+                continue  # after a failure: drop the rest, close() raises it
+            topic, t_ns, data, sequence = item
+            try:
+                self._writer.add_message(
+                    channel_id=self._channel(topic),
+                    log_time=int(t_ns),
+                    publish_time=int(t_ns),
+                    data=data() if callable(data) else data,
+                    sequence=sequence,
+                )
+            except BaseException as error:  # noqa: BLE001 - re-raised in the caller's thread
+                self._error = error
+
+    def _raise_error(self) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"MCAP writer of {self.path} failed: {self._error}") from self._error
+
+    def _write(self, topic: str, t_ns: int, data: bytes | Callable[[], bytes]) -> None:
+        self._raise_error()
+        if self._closed:
+            raise ValueError(f"MCAP writer of {self.path} is closed")
+        self._pending.put((topic, int(t_ns), data, self.counts[topic]))
         self.counts[topic] += 1
 
     def write_json(self, topic: str, t_ns: int, values: dict) -> None:
         self._write(topic, t_ns, json.dumps(values, allow_nan=True).encode())
 
     def write_color(self, t_ns: int, rgb: np.ndarray, quality: int = 80) -> None:
-        """A colour image (H, W, 3|4 uint8 RGB[A]) as JPEG."""
-        bgr = np.ascontiguousarray(np.asarray(rgb)[..., 2::-1])
-        ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
-        if not ok:
-            raise ValueError("JPEG encoding failed")
-        message = CompressedImage(frame_id="camera_optical", format="jpeg", data=jpeg.tobytes())
-        _set_time(message.timestamp, t_ns)
-        self._write("/camera/color", t_ns, message.SerializeToString())
+        """A colour image (H, W, 3|4 uint8 RGB[A]) as JPEG (copied now, encoded on the
+        writer's thread)."""
+        image = np.array(rgb, dtype=np.uint8)  # a plain copy; the channels turn on the thread
+        if image.ndim != 3 or image.shape[2] not in (3, 4):
+            raise ValueError(f"colour image must be (H, W, 3|4), got {image.shape}")
+
+        def encoded() -> bytes:
+            code = cv2.COLOR_RGBA2BGR if image.shape[2] == 4 else cv2.COLOR_RGB2BGR
+            bgr = cv2.cvtColor(image, code)
+            ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            if not ok:
+                raise ValueError("JPEG encoding failed")
+            message = CompressedImage(frame_id="camera_optical", format="jpeg", data=jpeg.tobytes())
+            _set_time(message.timestamp, t_ns)
+            return message.SerializeToString()
+
+        self._write("/camera/color", t_ns, encoded)
 
     def write_depth(self, t_ns: int, depth_m: np.ndarray) -> None:
-        """A depth image [m] as 16UC1 millimetres (no return, 0 or inf, as 0)."""
-        depth = np.asarray(depth_m, dtype=np.float32).squeeze()
-        millimetres = np.where(np.isfinite(depth), np.clip(depth * 1000.0, 0, 65535), 0)
-        height, width = depth.shape
-        message = RawImage(
-            frame_id="camera_optical",
-            width=width,
-            height=height,
-            encoding="16UC1",
-            step=2 * width,
-            data=millimetres.astype("<u2").tobytes(),
-        )
-        _set_time(message.timestamp, t_ns)
-        self._write("/camera/depth", t_ns, message.SerializeToString())
+        """A depth image [m] as 16UC1 millimetres (no return, 0 or inf, as 0); copied now,
+        converted on the writer's thread."""
+        depth = np.array(depth_m, dtype=np.float32).squeeze()
+        if depth.ndim != 2:
+            raise ValueError(f"depth image must be (H, W) or (H, W, 1), got {depth.shape}")
+
+        def encoded() -> bytes:
+            millimetres = np.where(np.isfinite(depth), np.clip(depth * 1000.0, 0, 65535), 0)
+            height, width = depth.shape
+            message = RawImage(
+                frame_id="camera_optical",
+                width=width,
+                height=height,
+                encoding="16UC1",
+                step=2 * width,
+                data=millimetres.astype("<u2").tobytes(),
+            )
+            _set_time(message.timestamp, t_ns)
+            return message.SerializeToString()
+
+        self._write("/camera/depth", t_ns, encoded)
 
     def write_calibration(self, t_ns: int, K: np.ndarray, width: int, height: int) -> None:
         K = np.asarray(K, dtype=float)
@@ -190,10 +243,17 @@ class FoxgloveMcapWriter:
         self._write("/camera/features", t_ns, message.SerializeToString())
 
     def close(self) -> None:
+        """Write what is queued, finish the file; raises the writer thread's error, if any."""
         if not self._closed:
-            self._writer.finish()
-            self._file.close()
             self._closed = True
+            self._pending.put(None)
+            self._thread.join()
+            try:
+                if self._error is None:
+                    self._writer.finish()
+            finally:
+                self._file.close()
+        self._raise_error()
 
 
 def _quaternion_wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
