@@ -257,7 +257,11 @@ def run_hardware(
         )
         hardware.close()  # the links, the log and the pipelined stages' worker processes
         if recorder is not None:
-            summary["mcap_messages"] = recorder.close()
+            try:
+                summary["mcap_messages"] = recorder.close()
+            except RuntimeError as error:  # the log's writer failed: the run's summary stands
+                summary["mcap_error"] = str(error)
+                print(f"MCAP log incomplete: {error}", file=sys.stderr)
         stopped = summary["stopped_by"]
         if stopped == "crash":
             print(summary["traceback"], file=sys.stderr)
