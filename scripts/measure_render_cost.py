@@ -1,0 +1,95 @@
+"""What a camera frame costs the renderer, near and far from the station.
+
+Times the episode's own renderer (:class:`drake_dock.sim.rendering.RgbdRenderer`: the true camera
+and the station as built) from robot poses on the station's axis: a whole colour frame, a depth
+frame, a small colour window at the image centre, and the four windows a detector would ask for
+around the four fiducials (each grown to hold the principal point, as Drake's cameras must). Each
+figure is the median of ``--repeats`` draws from poses a micrometre apart (the same pose would be
+served from Drake's cache), printed beside the machine baseline.
+
+    python scripts/measure_render_cost.py
+    python scripts/measure_render_cost.py --scenario diagrams/sim.yaml --distances 2.0,1.0,0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+
+def _median_ms(draw, repeats: int) -> float:
+    times = []
+    for i in range(repeats):
+        start = time.perf_counter()
+        draw(i)
+        times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--scenario", default="diagrams/sim.yaml")
+    parser.add_argument(
+        "--distances", default="2.0,1.0,0.5", help="robot x [m] in front of the station, comma list"
+    )
+    parser.add_argument("--repeats", type=int, default=15)
+    args = parser.parse_args(argv)
+    from drake_dock.config.scenario import ScenarioError, load_scenario
+    from drake_dock.evaluation.episode import prepare_scenario
+    from drake_dock.evaluation.timing import machine_baseline
+    from drake_dock.perception.features import project_fiducials
+    from drake_dock.sim.rendering import RgbdRenderer, _block_window
+    from drake_dock.sim.world import episode_world
+
+    try:
+        scenario, _ = prepare_scenario(load_scenario(args.scenario))
+        distances = [float(v) for v in args.distances.split(",")]
+    except (ScenarioError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    renderer = RgbdRenderer(scenario, world=episode_world(scenario))
+    info = renderer._sensor.default_color_render_camera().core().intrinsics()
+    K = scenario.camera.intrinsics()
+    station = scenario.station_pose
+    X_WS = station.pose_W()
+    heading = np.radians(station.yaw_deg)
+    print(f"machine baseline: {machine_baseline()}")
+    print(f"{scenario.camera.width}x{scenario.camera.height}, renderer {scenario.camera.renderer}")
+    for distance in distances:
+        x = station.x + distance * np.cos(heading)
+        y = station.y + distance * np.sin(heading)
+        pose = (x, y, heading)
+
+        def at(i, pose=pose):
+            return (pose[0] + 1e-6 * i, pose[1], pose[2])
+
+        colour = _median_ms(lambda i: renderer.color_rgba(*at(i)), args.repeats)
+        depth = _median_ms(lambda i: renderer.depth(*at(i)), args.repeats)
+        centre = (info.center_x() - 24, info.center_y() - 24, info.center_x() + 24, info.center_y() + 24)
+        small = _median_ms(lambda i: renderer.color_rgba_window(*at(i), centre), args.repeats)
+        s_px, Z = project_fiducials(np.array(pose), X_WS, K)
+        # A window of three fiducial radii (~4 cm disks) around each.
+        half = [max(8.0, 3.0 * 0.02 * K[0, 0] / z) for z in Z]
+        windows = [(u - h, v - h, u + h, v + h) for (u, v), h in zip(s_px, half)]
+        drawn = sum(
+            (b[2] - b[0]) * (b[3] - b[1]) for b in (_block_window(w, info) for w in windows)
+        )
+
+        def four(i, windows=windows):
+            for window in windows:
+                renderer.color_rgba_window(*at(i), window)
+
+        per_fiducial = _median_ms(four, args.repeats)
+        print(
+            f"{distance:4.2f} m: colour {colour:5.1f} ms, depth {depth:4.1f} ms, 48x48 window"
+            f" {small:4.1f} ms, four fiducial windows {per_fiducial:5.1f} ms"
+            f" ({drawn / (info.width() * info.height()):.0%} of the pixels drawn)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
