@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     station = scenario.station_pose
     X_WS = station.pose_W()
     heading = np.radians(station.yaw_deg)
+    cx, cy = info.center_x(), info.center_y()
+    centre = (cx - 24, cy - 24, cx + 24, cy + 24)  # a 48x48 window at the principal point
     print(f"machine baseline: {machine_baseline()}")
     print(f"{scenario.camera.width}x{scenario.camera.height}, renderer {scenario.camera.renderer}")
     for distance in distances:
@@ -68,7 +70,6 @@ def main(argv=None) -> int:
 
         colour = _median_ms(lambda i: renderer.color_rgba(*at(i)), args.repeats)
         depth = _median_ms(lambda i: renderer.depth(*at(i)), args.repeats)
-        centre = (info.center_x() - 24, info.center_y() - 24, info.center_x() + 24, info.center_y() + 24)
         small = _median_ms(lambda i: renderer.color_rgba_window(*at(i), centre), args.repeats)
         s_px, Z = project_fiducials(np.array(pose), X_WS, K)
         # A window of three fiducial radii (~4 cm disks) around each.
