@@ -86,14 +86,23 @@ def stand_on_floor(
     below the floor: a strip of wall 4 m out polished into a station 13 cm up (episode 6)."""
     config = config or VerificationConfig()
     X_WS = np.asarray(X_WS, dtype=float)
-    tilt = tilt_from_up_deg(X_WS)
-    if tilt > config.floor_tilt_deg:
-        return X_WS, f"tilted {tilt:.1f} deg from the floor's up"
+    tilted = off_the_floor(X_WS, config)
+    if tilted:
+        return X_WS, tilted
     upright = turned_upright(X_WS, centre_W)
     height = float(upright[2, 3])
     if abs(height) > config.floor_margin_m:
         return X_WS, f"{100 * height:.1f} cm off the floor"
     return upright_pose(RigidTransform(upright)).GetAsMatrix4(), ""
+
+
+def off_the_floor(X_WS: np.ndarray, config: VerificationConfig | None = None) -> str:
+    """Why the station pose X_WS (4x4) cannot stand on the robot's floor: tilted more than
+    ``floor_tilt_deg`` from the map's up; "" when it can. The one floor test of every station
+    pose: GO-ICP's (:func:`stand_on_floor`) and each GICP update's (GicpTracker)."""
+    config = config or VerificationConfig()
+    tilt = tilt_from_up_deg(X_WS)
+    return f"tilted {tilt:.1f} deg from the floor's up" if tilt > config.floor_tilt_deg else ""
 
 
 def tilt_from_up_deg(X_WS: np.ndarray) -> float:

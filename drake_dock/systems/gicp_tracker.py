@@ -41,7 +41,7 @@ from drake_dock.perception.gicp import (
     station_registration_cloud,
 )
 from drake_dock.perception.pose_estimate import StationPoseEstimate
-from drake_dock.perception.pose_verification import tilt_from_up_deg
+from drake_dock.perception.pose_verification import off_the_floor
 from drake_dock.perception.preprocess import StationCloud
 from drake_dock.util.worker_process import WorkerProcess
 
@@ -243,9 +243,9 @@ class GicpTracker(LeafSystem):
         if result.fitness < g.min_fitness:
             self._count_bad(new, f"fitness {result.fitness:.2f} < {g.min_fitness:.2f}")
             return
-        tilt = tilt_from_up_deg(X_WS)
-        if tilt > self._config.verification.floor_tilt_deg:
-            self._count_bad(new, f"tilted {tilt:.0f} deg from the floor's up")
+        tilted = off_the_floor(X_WS, self._config.verification)
+        if tilted:
+            self._count_bad(new, tilted)
             return
         # The first refinement of an adopted GO-ICP pose may move it by that pose's own error
         # (several cm, several deg at range); only tracking updates must move plausibly.
