@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     from drake_dock.evaluation.episode import prepare_scenario
     from drake_dock.evaluation.timing import machine_baseline
     from drake_dock.perception.features import project_fiducials
-    from drake_dock.sim.rendering import RgbdRenderer, _block_window
+    from drake_dock.sim.rendering import RgbdRenderer
     from drake_dock.sim.world import episode_world
 
     try:
@@ -51,13 +51,13 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     renderer = RgbdRenderer(scenario, world=episode_world(scenario))
-    info = renderer._sensor.default_color_render_camera().core().intrinsics()
+    camera = renderer.camera  # the true camera the images are drawn with
     K = scenario.camera.intrinsics()
     station = scenario.station_pose
     X_WS = station.pose_W()
     heading = np.radians(station.yaw_deg)
-    cx, cy = info.center_x(), info.center_y()
-    centre = (cx - 24, cy - 24, cx + 24, cy + 24)  # a 48x48 window at the principal point
+    # A 48x48 window at the principal point.
+    centre = (camera.cx - 24, camera.cy - 24, camera.cx + 24, camera.cy + 24)
     print(f"machine baseline: {machine_baseline()}")
     print(f"{scenario.camera.width}x{scenario.camera.height}, renderer {scenario.camera.renderer}")
     for distance in distances:
@@ -75,9 +75,9 @@ def main(argv=None) -> int:
         # A window of three fiducial radii (~4 cm disks) around each.
         half = [max(8.0, 3.0 * 0.02 * K[0, 0] / z) for z in Z]
         windows = [(u - h, v - h, u + h, v + h) for (u, v), h in zip(s_px, half)]
-        drawn = sum(
-            (b[2] - b[0]) * (b[3] - b[1]) for b in (_block_window(w, info) for w in windows)
-        )
+        # The windows as the renderer grows them (to blocks, holding the principal point).
+        grown = [renderer.color_rgba_window(*pose, window)[1] for window in windows]
+        drawn = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in grown)
 
         def four(i, windows=windows):
             for window in windows:
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
         print(
             f"{distance:4.2f} m: colour {colour:5.1f} ms, depth {depth:4.1f} ms, 48x48 window"
             f" {small:4.1f} ms, four fiducial windows {per_fiducial:5.1f} ms"
-            f" ({drawn / (info.width() * info.height()):.0%} of the pixels drawn)"
+            f" ({drawn / (camera.width * camera.height):.0%} of the pixels drawn)"
         )
     return 0
 
