@@ -32,6 +32,8 @@ plain = RgbdRenderer(scenario, station_drawn_first=False).render(*pose)
 np.savez(sys.argv[2], color=frame.color, depth=frame.depth, plain_color=plain.color,
          plain_depth=plain.depth)
 print("DISPLAY=" + os.environ.get("DISPLAY", ""))
+names = [open(f"/proc/self/task/{t}/comm").read() for t in os.listdir("/proc/self/task")]
+print("LLVMPIPE_THREADS=%d" % sum(name.startswith("llvmpipe") for name in names))
 """
 
 
@@ -41,7 +43,7 @@ def _features(color, K):
 
 @pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed (make setup)")
 def test_gl_renderer_matches_vtk_without_a_display(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "LP_NUM_THREADS")}
     out = tmp_path / "gl.npz"
     run = subprocess.run(
         [sys.executable, "-c", SCRIPT, json.dumps(POSE), str(out)],
@@ -52,6 +54,10 @@ def test_gl_renderer_matches_vtk_without_a_display(tmp_path):
     )
     assert run.returncode == 0, run.stderr[-2000:]
     assert "DISPLAY=:" in run.stdout  # a private Xvfb was started
+    # Software GL (Mesa's llvmpipe, no GPU here) runs two threads per core, not Mesa's one.
+    threads = int(run.stdout.split("LLVMPIPE_THREADS=")[1].split()[0])
+    if threads:
+        assert threads == min(2 * len(os.sched_getaffinity(0)), 32)
     gl = np.load(out)
     # The station-first GL scene (textured station, rendering.gl_station_sdf) draws the pixels
     # of the plain models.

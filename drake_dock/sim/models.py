@@ -28,7 +28,7 @@ from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
 from drake_dock.config.scenario import CameraParams, Scenario
 from drake_dock.sim.world import DrawnWorld
-from drake_dock.util.display import ensure_display
+from drake_dock.util.display import ensure_display, set_software_render_threads
 from drake_dock.util.paths import MODELS_DIR, cache_dir
 from drake_dock.vehicle.frames import X_BC, X_BO, X_CO
 
@@ -132,6 +132,7 @@ def ensure_renderer(scene_graph: SceneGraph, engine: str = "vtk") -> None:
     lights, once."""
     if scene_graph.HasRenderer(RENDERER_NAME):
         return
+    set_software_render_threads()
     if engine == "gl":
         ensure_display()
         params, make = RenderEngineGlParams(), MakeRenderEngineGl

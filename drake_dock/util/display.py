@@ -5,6 +5,9 @@ returns ``$DISPLAY`` when it is set; otherwise it starts ``Xvfb`` (Debian packag
 which ``make setup`` installs) on a free display number, exports ``DISPLAY`` for this process and
 the processes it starts; the server gets SIGTERM when this process ends, however it ends (not
 earlier, at exit handlers: the GL contexts still open then would lose their server).
+
+:func:`set_software_render_threads` sizes Mesa's software rasteriser (llvmpipe), which draws the
+camera's images on a machine without a GPU.
 """
 
 from __future__ import annotations
@@ -21,6 +24,22 @@ _started: subprocess.Popen | None = None
 
 class DisplayError(RuntimeError):
     """No X display and none can be started."""
+
+
+# llvmpipe threads per available core. Measured on a 2-core VM (whole `drake-dock dock` of
+# diagrams/sim.yaml, interleaved runs): Mesa's default of one thread per core ran the loop at
+# 1.33-1.37 of real time, 3 threads at 1.36-1.42, 4 at 1.39-1.47, 6 and 8 no better than 4. A frame
+# drawn alone costs the same with 2 or 4 threads; the gain is in the loop, where the perception
+# workers share the cores with the renderer.
+RENDER_THREADS_PER_CORE = 2
+
+
+def set_software_render_threads() -> None:
+    """Give llvmpipe RENDER_THREADS_PER_CORE threads per available core (``LP_NUM_THREADS``),
+    unless the environment already sets it. Mesa reads it when a process makes its first GL
+    context, so call this before; a hardware GL driver ignores it."""
+    cores = len(os.sched_getaffinity(0))
+    os.environ.setdefault("LP_NUM_THREADS", str(min(RENDER_THREADS_PER_CORE * cores, 32)))
 
 
 def ensure_display(timeout_s: float = 10.0) -> str:
