@@ -151,3 +151,21 @@ def test_the_writer_thread_keeps_order_and_reports_its_failure(tmp_path):
     broken.write_color(0, np.zeros((0, 8, 3), np.uint8))  # an empty image: OpenCV refuses it
     with pytest.raises(RuntimeError, match="broken.mcap"):
         broken.close()
+
+
+def test_a_depth_image_reads_back_in_rounded_millimetres(tmp_path):
+    """The depth topic (16UC1): each pixel the nearest millimetre, no return as 0."""
+    from drake_dock.util.mcap_log import FoxgloveMcapWriter
+
+    path = tmp_path / "depth.mcap"
+    writer = FoxgloveMcapWriter(path)
+    depth = np.random.default_rng(0).uniform(0.3, 4.0, (48, 64)).astype(np.float32)
+    depth[0, :3] = np.inf, np.nan, 0.0  # no return
+    writer.write_depth(0, depth)
+    writer.close()
+    ((_, _, message),) = list(read_messages(path, ["/camera/depth"]))
+    assert (message.encoding, message.width, message.height) == ("16UC1", 64, 48)
+    millimetres = np.frombuffer(message.data, "<u2").reshape(48, 64)
+    assert (millimetres[0, :3] == 0).all()
+    expected = np.floor(depth[1:].astype(float) * 1000.0 + 0.5)  # half-way cases: none here
+    np.testing.assert_array_equal(millimetres[1:], expected.astype(np.uint16))

@@ -4,7 +4,9 @@ Visual data use Foxglove's protobuf schemas (``foxglove_schemas_protobuf``: Comp
 RawImage, CameraCalibration, FrameTransforms, PosesInFrame, ImageAnnotations), so Foxglove's
 Image, 3D and Plot panels show them as they are (``docs/foxglove_layout.json``). Scalar signals
 (phase, weights, Lyapunov values and rates, thrust, solve times) are JSON messages with a JSON
-schema, which Foxglove plots field by field. Chunks are zstd-compressed.
+schema, which Foxglove plots field by field. Chunks are zstd-compressed (LZ4 chunks made a
+simulated dock of diagrams/sim.yaml no faster, 1.42-1.47 of real time against 1.43-1.47 in three
+interleaved pairs, and its log 22.8 MB instead of 15.6).
 
 The writer encodes and writes on a thread of its own (JPEG, 16-bit depth, zstd chunks: ~8 ms per
 640x480 image pair that would otherwise hold up the simulation loop); messages keep their order
@@ -172,14 +174,15 @@ class FoxgloveMcapWriter:
         self._write("/camera/color", t_ns, encoded)
 
     def write_depth(self, t_ns: int, depth_m: np.ndarray) -> None:
-        """A depth image [m] as 16UC1 millimetres (no return, 0 or inf, as 0); copied now,
-        converted on the writer's thread."""
+        """A depth image [m] as 16UC1 millimetres, rounded (no return, 0 or inf, as 0); copied
+        now, converted on the writer's thread."""
         depth = np.array(depth_m, dtype=np.float32).squeeze()
         if depth.ndim != 2:
             raise ValueError(f"depth image must be (H, W) or (H, W, 1), got {depth.shape}")
 
         def encoded() -> bytes:
-            millimetres = np.where(np.isfinite(depth), np.clip(depth * 1000.0, 0, 65535), 0)
+            millimetres = np.rint(np.clip(depth * 1000.0, 0, 65535))
+            millimetres = np.where(np.isfinite(depth), millimetres, 0)
             height, width = depth.shape
             message = RawImage(
                 frame_id="camera_optical",
