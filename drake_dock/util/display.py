@@ -28,7 +28,7 @@ class DisplayError(RuntimeError):
 
 # llvmpipe threads per available core. Measured on a 2-core VM (whole `drake-dock dock` of
 # diagrams/sim.yaml, interleaved runs): Mesa's default of one thread per core ran the loop at
-# 1.33-1.37 of real time, 3 threads at 1.36-1.42, 4 at 1.39-1.47, 6 and 8 no better than 4. A frame
+# 1.30-1.37 of real time, 3 threads at 1.31-1.43, 4 at 1.39-1.47, 6 and 8 no better than 4. A frame
 # drawn alone costs the same with 2 or 4 threads; the gain is in the loop, where the perception
 # workers share the cores with the renderer.
 RENDER_THREADS_PER_CORE = 2
