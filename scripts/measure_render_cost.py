@@ -15,18 +15,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
 
 
 def _median_ms(draw, repeats: int) -> float:
-    times = []
-    for i in range(repeats):
-        start = time.perf_counter()
-        draw(i)
-        times.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(times))
+    """Median [ms] of ``draw(i)`` for i = 0 .. repeats - 1 (no warm-up: each pose is new)."""
+    from drake_dock.evaluation.timing import time_calls
+
+    return time_calls(draw, repeats, warmup=0).median_ms
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,12 @@ import pytest
 from drake_dock.config.scenario import CameraParams, Scenario
 from drake_dock.evaluation.episode import prepare_scenario, run_episode
 from drake_dock.hardware.replay import analyze_mcap, is_mcap
-from drake_dock.util.mcap_log import decode_color, read_messages, read_summary
+from drake_dock.util.mcap_log import (
+    FoxgloveMcapWriter,
+    decode_color,
+    read_messages,
+    read_summary,
+)
 
 EXPECTED_SCHEMAS = {
     "/camera/color": "foxglove.CompressedImage",
@@ -132,8 +137,6 @@ def test_recording_draws_no_frame_the_autonomy_does_not(monkeypatch, tmp_path):
 def test_the_writer_thread_keeps_order_and_reports_its_failure(tmp_path):
     """Images are encoded on the writer's thread: messages read back in the order written,
     and an encoding failure there surfaces in the caller's thread, naming the file."""
-    from drake_dock.util.mcap_log import FoxgloveMcapWriter
-
     path = tmp_path / "order.mcap"
     writer = FoxgloveMcapWriter(path)
     rgb = np.zeros((8, 8, 3), np.uint8)
@@ -155,8 +158,6 @@ def test_the_writer_thread_keeps_order_and_reports_its_failure(tmp_path):
 
 def test_a_depth_image_reads_back_in_rounded_millimetres(tmp_path):
     """The depth topic (16UC1): each pixel the nearest millimetre, no return as 0."""
-    from drake_dock.util.mcap_log import FoxgloveMcapWriter
-
     path = tmp_path / "depth.mcap"
     writer = FoxgloveMcapWriter(path)
     depth = np.random.default_rng(0).uniform(0.3, 4.0, (48, 64)).astype(np.float32)
